@@ -11,7 +11,13 @@ every command:
   pose-in -> wrench-out is the sum of the two;
 - timer jitter: deviation of consecutive wrench stamps from 1/45 s.
 
-Run: ``.venv/bin/python bench/bench_realtime_latency.py [--seconds 30]``; prints median / p99.
+Both schedules of the node (``trigger``) are measured, one after the other in one run:
+``timer`` (compute at the 45 Hz timer tick with the newest pose: the pose waits for the tick)
+and ``pose`` (when a tick is due, compute on the next pose: the command follows its pose by the
+compute and transport time; the command period then jitters by up to one frame period).
+
+Run: ``.venv/bin/python bench/bench_realtime_latency.py [--seconds 30] [--trigger timer|pose]``;
+prints median / p99 and the load average.
 """
 
 from __future__ import annotations
@@ -32,7 +38,15 @@ import numpy as np
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seconds", type=float, default=30.0)
+    ap.add_argument("--trigger", choices=("timer", "pose", "both"), default="both")
     args = ap.parse_args()
+    print(f"load average: {os.getloadavg()[0]:.2f} (1 min), {os.cpu_count()} cores")
+    for trigger in (("timer", "pose") if args.trigger == "both" else (args.trigger,)):
+        print(f"-- trigger: {trigger}")
+        measure(trigger, args.seconds)
+
+
+def measure(trigger: str, seconds: float) -> None:
     domain = str(random.randint(100, 200))
     os.environ["ROS_DOMAIN_ID"] = domain
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -47,7 +61,8 @@ def main() -> None:
     exe = Path(sys.executable).parent / "controller"
     node_proc = subprocess.Popen(
         [str(exe), "--ros-args", "--params-file", str(repo / "params" / "controller.yaml"),
-         "-p", "reference.type:=hover", "-p", "reference.position:=[0.0, 0.0, -1.0]"],
+         "-p", "reference.type:=hover", "-p", "reference.position:=[0.0, 0.0, -1.0]",
+         "-p", f"trigger:={trigger}"],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     rclpy.init()
     node = rclpy.create_node("latency_bench")
@@ -71,7 +86,7 @@ def main() -> None:
         while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
             time.sleep(0.01)
         p, R = np.array([0.0, 0.0, -1.005]), np.eye(3)
-        t_end = time.monotonic() + args.seconds + 2.0
+        t_end = time.monotonic() + seconds + 2.0
         nxt = time.monotonic()
         while time.monotonic() < t_end:
             now = time.time()
@@ -84,6 +99,7 @@ def main() -> None:
         os.killpg(node_proc.pid, signal.SIGINT)
         node_proc.wait(timeout=10)
         ex.shutdown()
+        node.destroy_node()
         rclpy.try_shutdown()
     with lock:
         arr = [a for a in arrivals if a[0] > arrivals[0][0] + 2.0] if arrivals else []
@@ -108,6 +124,7 @@ def main() -> None:
     print(f"tick -> wrench arrival: {q(tick_to_arrival)}")
     print(f"pose age at the tick: {q(pose_age)}")
     print(f"pose-in -> wrench-out: {q(pose_to_out)}")
+    print(f"commands computed > 3 ms after their newest pose: {np.mean(pose_age > 3.0):.1%}")
     jit = np.abs(jitter)
     print(f"45 Hz timer jitter |dt - 1/45|: {q(jit)}, max {jit.max():.3f} ms")
 

@@ -7,6 +7,9 @@ quadnn_controller:
     control_rate: 45.0                # Hz, command timer on the node clock (use_sim_time aware)
     mocap_is_ned: false               # true: the mocap streams NED/FRD poses, not ENU/FLU
     max_stamp_offset: 0.5             # s, |pose stamp - node clock| beyond this -> rejected
+    trigger: timer                    # timer (deterministic; lockstep sim) | pose (real vehicle:
+                                      #   compute on the first pose after a tick is due)
+    pose_wait: 0.015                  # s, trigger pose: fall back to the timer after this
     failsafe:                         # quadnn_core.failsafe (NOMINAL / HOLD / DISARMED)
       stale_timeout: 0.1              # s, newest accepted pose older than this -> HOLD
       disarm_timeout: 2.0             # s, older than this -> DISARMED (zero thrust until ~/reset)
