@@ -16,7 +16,7 @@ PYTHON      ?= $(shell command -v python3.11 2>/dev/null || command -v python3 2
 OUT         ?= out/run
 PYTEST_ARGS ?=
 
-.PHONY: venv test lint typecheck pytest run bench clean distclean
+.PHONY: venv test lint typecheck pytest run bench golden clean distclean
 
 venv: $(STAMP)
 .venv: $(STAMP)
@@ -48,6 +48,10 @@ pytest: $(STAMP)
 run: $(STAMP)
 	$(VENV_PY) -m quadnn_ros.closed_loop --scenario clelia_mass --duration 60 --out "$(OUT)"
 	@echo "Metrics: $(OUT)/metrics.json  Bag: $(OUT)/flight.mcap  Plot: $(OUT)/flight.png"
+
+# Re-record the golden bags of test/data (when a controller's behaviour changes on purpose).
+golden: $(STAMP)
+	$(VENV_PY) -m quadnn_ros.golden --out test/data
 
 bench: $(STAMP)
 	$(VENV_PY) bench/run_all.py

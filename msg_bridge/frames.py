@@ -63,15 +63,32 @@ def quaternion_of_rotation(R: FloatArray) -> FloatArray:
     return rot_to_quat(R)
 
 
+#: ``builtin_interfaces/Time.sec`` is an int32: the stamps it can hold are
+#: ``[STAMP_SEC_MIN, STAMP_SEC_MAX + 1)`` s (to the nanosecond).
+STAMP_SEC_MIN = -(2**31)
+STAMP_SEC_MAX = 2**31 - 1
+
+
 def stamp_to_sec(sec: int, nanosec: int) -> float:
     """``builtin_interfaces/Time`` fields -> seconds (float)."""
     return float(sec) + 1e-9 * float(nanosec)
 
 
 def sec_to_stamp(t: float) -> tuple[int, int]:
-    """Seconds -> ``(sec, nanosec)`` with ``0 <= nanosec < 1e9`` (rounded to the nanosecond)."""
+    """Seconds -> ``(sec, nanosec)`` with ``0 <= nanosec < 1e9`` (rounded to the nanosecond).
+
+    Raises
+    ------
+    ValueError
+        If ``t`` is not finite, or rounds to a ``sec`` outside the int32 of
+        ``builtin_interfaces/Time`` (``t`` outside about ``[-2147483648, 2147483648)`` s).
+    """
     if not math.isfinite(t):
         raise ValueError(f"stamp {t!r} is not finite")
-    total = round(t * 1e9)
-    sec, nsec = divmod(total, 1_000_000_000)
+    sec, nsec = STAMP_SEC_MAX + 1, 0
+    if abs(t) < 2.0**32:  # else t * 1e9 could overflow; out of range anyway
+        sec, nsec = divmod(round(t * 1e9), 1_000_000_000)
+    if not STAMP_SEC_MIN <= sec <= STAMP_SEC_MAX:
+        raise ValueError(f"stamp {t!r} s is outside the range of builtin_interfaces/Time "
+                         f"[{STAMP_SEC_MIN}, {STAMP_SEC_MAX + 1}) s (its sec field is an int32)")
     return int(sec), int(nsec)

@@ -21,7 +21,13 @@ FloatArray = NDArray[np.float64]
 
 
 def time_msg(t: float) -> Time:
-    """Seconds -> ``builtin_interfaces/Time``."""
+    """Seconds -> ``builtin_interfaces/Time``.
+
+    Raises
+    ------
+    ValueError
+        If ``t`` is not finite or outside the message's range (:func:`frames.sec_to_stamp`).
+    """
     sec, nsec = frames.sec_to_stamp(t)
     return Time(sec=sec, nanosec=nsec)
 

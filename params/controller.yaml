@@ -16,6 +16,12 @@ quadnn_controller:
       descent_fraction: 0.03          # HOLD thrust = (1 - this) x recent hover thrust
       hover_time_constant: 1.0        # s, low-pass of the law's thrust used in HOLD
       recover_frames: 3               # fresh poses in a row that end HOLD
+      hold_attitude: level            # HOLD torque: level = PD toward roll = pitch = 0 (last yaw)
+                                      #   on the attitude dead-reckoned from the last estimate;
+                                      #   rate_damp = zero torque (the board holds any attitude)
+      k_R: 0.5                        # N m/rad, level hold: gain on the predicted attitude error
+      k_Omega: 0.02                   # N m s/rad, level hold: gain on the predicted body rate
+                                      #   (the flight board's damping adds to it)
     limits:                           # quadnn_core.guards.OutputLimits (X layout, 1.363 N rotors)
       thrust_max: 5.4519075           # N, T clamped to [0, thrust_max]
       torque_max: [0.19275403818258985, 0.19275403818258985, 0.04361526]  # N m, |tau_i| <= this

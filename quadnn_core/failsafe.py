@@ -1,12 +1,29 @@
 """Stale-mocap failsafe: a small state machine shared by the simulator and the controller node.
 
+Frames: NED inertial, FRD body, ``R`` body -> NED (see :mod:`quadnn_core`).
+
 States and transitions (times from the node/sim clock, frames by their stamps):
 
 - ``NOMINAL`` -> ``HOLD`` when the newest accepted pose is older than ``stale_timeout``
   (default 100 ms = 10 missed frames at 100 Hz). In HOLD the law is not stepped (adaptation
-  frozen), the torque command is zero — the flight board's rate loop holds the attitude — and
-  the thrust is ``(1 - descent_fraction)`` times the recent hover thrust (a low-pass of the
-  law's thrust), a gentle open-loop descent.
+  frozen) and the thrust is ``(1 - descent_fraction)`` times the recent hover thrust (a low-pass
+  of the law's thrust), a gentle open-loop descent. The torque depends on ``hold_attitude``:
+
+  - ``"level"`` (default): the failsafe holds level attitude (roll = pitch = 0, the last yaw)
+    without an attitude measurement, by dead reckoning. On NOMINAL ticks it observes the
+    estimated attitude and body rate and the torque the law sent
+    (:meth:`Failsafe.observe_attitude`); in HOLD (:meth:`Failsafe.command` with the tick
+    time) it propagates that state with the rigid-body model, the flight board's rate damping
+    and the torques it has itself commanded (:func:`propagate_attitude`), and commands Lee's
+    SO(3) PD toward level on the prediction (:func:`level_hold_torque`). The thrust is divided
+    by the predicted ``cos(tilt)`` (at most by ``1 / MIN_COS_TILT``) so that its vertical part
+    is the descent thrust. Without an observation it falls back to ``"rate_damp"``;
+  - ``"rate_damp"``: zero torque; the flight board's rate loop then holds whatever attitude the
+    vehicle had, so a tilted vehicle keeps accelerating sideways.
+
+  Dead reckoning is open loop: it assumes the command is applied as sent (not clamped) and that
+  the unmodelled moments are small; the shipped gains keep the torque within the shipped
+  ``limits.torque_max`` for tilts below about 20 degrees.
 - ``HOLD`` -> ``DISARMED`` when the pose has been stale for ``disarm_timeout`` (default 2 s):
   zero thrust and torque.
 - ``HOLD`` -> ``NOMINAL`` after ``recover_frames`` consecutive fresh accepted poses (the
@@ -19,12 +36,34 @@ from __future__ import annotations
 
 import enum
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import NDArray
 
 from quadnn_core.config import param
+from quadnn_core.controllers.gnn_config import GNNControllerConfig
+from quadnn_core.controllers.nn_config import NNControllerConfig, NNGains, VehicleModel
+from quadnn_core.so3 import expm_so3, yaw_of
 from quadnn_core.types import Command
+
+FloatArray = NDArray[np.float64]
+Vec3 = tuple[float, float, float]
+
+#: The level hold divides the descent thrust by the predicted cos(tilt), but by at most 1/this.
+MIN_COS_TILT = 0.8
+#: Longest sub-step of :func:`propagate_attitude`, s (the board's rate pole is ~140 1/s).
+MAX_SUBSTEP = 1e-3
+#: Sub-steps per call at most (a longer interval takes longer sub-steps; still stable).
+MAX_SUBSTEPS = 2000
+#: NOMINAL torques kept for the dead reckoning (64 ticks: 1.4 s of stale estimates at 45 Hz).
+SENT_KEPT = 64
+
+_MODEL = VehicleModel()
+#: The board the shipped NN gains assume (gains.damping: onboard in params/controller.yaml;
+#: = sim.yaml airframe.board.rate_damping), N m s: [0.098, 0.0952, 0].
+_BOARD_DEFAULT: Vec3 = NNGains(damping="onboard").board_damping(_MODEL)
 
 
 class Mode(enum.Enum):
@@ -48,6 +87,18 @@ class FailsafeParams:
     hover_time_constant: float = param(1.0, unit="s", lo=0.0, lo_open=True,
                                        doc="low-pass of the law's thrust used in HOLD")
     recover_frames: int = param(3, lo=1, doc="fresh poses in a row that end HOLD")
+    hold_attitude: str = param(
+        "level", choices=("level", "rate_damp"),
+        doc="HOLD torque: level = PD toward roll = pitch = 0 (last yaw) on the attitude "
+            "dead-reckoned from the last estimate; rate_damp = zero torque (the flight "
+            "board's rate loop holds whatever attitude the vehicle had)",
+    )
+    k_R: float = param(0.5, unit="N m/rad", lo=0.0, lo_open=True,
+                       doc="level hold: attitude gain on the predicted attitude error e_R")
+    k_Omega: float = param(0.02, unit="N m s/rad", lo=0.0,
+                           doc="level hold: rate gain on the predicted body rate (the flight "
+                               "board's damping adds to it; without a board it alone damps: "
+                               "zeta ~ 0.5 with k_R 0.5 on the shipped inertia)")
 
 
 @dataclass
@@ -60,21 +111,153 @@ class Transition:
     reason: str
 
 
+@dataclass(frozen=True, eq=False)
+class AttitudePrediction:
+    """A dead-reckoned rotational state.
+
+    Attributes
+    ----------
+    t : time it refers to, s (node/sim clock).
+    R : (3, 3) attitude, body FRD -> NED.
+    Omega : (3,) body rate, rad/s, FRD.
+    tau : (3,) torque commanded at ``t`` and held from then on, N m, FRD.
+    """
+
+    t: float
+    R: FloatArray
+    Omega: FloatArray
+    tau: FloatArray
+
+
+def propagate_attitude(R: FloatArray, Omega: FloatArray, tau: FloatArray, dt: float,
+                       inertia: Vec3, board_damping: Vec3) -> tuple[FloatArray, FloatArray]:
+    """Rotational state after ``dt`` s under a held torque and the board's rate damping.
+
+    ``J dOmega/dt = tau - D Omega - Omega x J Omega`` (eq. (5) with the board's
+    ``-D Omega``), ``dR/dt = R hat(Omega)``. Sub-steps of at most :data:`MAX_SUBSTEP`; within
+    one the gyroscopic term is held and each axis is integrated exactly (an exponential with
+    rate ``D_i / j_i``, or a ramp where ``D_i = 0``), and ``R`` advances by the exponential
+    map of the exact per-axis angle increment. A rotation about one principal axis is
+    therefore integrated exactly for any sub-step.
+
+    Parameters
+    ----------
+    R : (3, 3) attitude, body FRD -> NED.
+    Omega : (3,) body rate, rad/s, FRD.
+    tau : (3,) commanded torque, N m, FRD.
+    dt : interval, s; ``dt <= 0`` returns the state unchanged.
+    inertia : diag(J), kg m^2.
+    board_damping : the board's per-axis damping D, N m s (zeros: no board).
+
+    Returns
+    -------
+    (R, Omega) at the end of the interval, (3, 3) and (3,).
+    """
+    if not dt > 0.0:
+        return R.copy(), Omega.copy()
+    n = min(MAX_SUBSTEPS, max(1, math.ceil(dt / MAX_SUBSTEP - 1e-9)))
+    h = dt / n
+    j = inertia
+    t0, t1, t2 = (float(x) for x in tau)
+    o = [float(x) for x in Omega]
+    rates = [board_damping[i] / j[i] for i in range(3)]
+    decay = [math.exp(-a * h) for a in rates]
+    # (1 - e^{-a h}) / a, the integral of e^{-a s} over a sub-step (h where a = 0)
+    gain = [-math.expm1(-a * h) / a if a > 0.0 else h for a in rates]
+    Rk = np.array(R, dtype=np.float64)
+    for _ in range(n):
+        o0, o1, o2 = o
+        # eq. (5): Omega x J Omega, held over the sub-step
+        acc = (t0 - (o1 * j[2] * o2 - o2 * j[1] * o1), t1 - (o2 * j[0] * o0 - o0 * j[2] * o2),
+               t2 - (o0 * j[1] * o1 - o1 * j[0] * o0))
+        phi = [0.0, 0.0, 0.0]
+        for i in range(3):
+            if rates[i] > 0.0:
+                o_ss = acc[i] / board_damping[i]  # the rate the held torque settles to
+                phi[i] = o_ss * h + (o[i] - o_ss) * gain[i]
+                o[i] = o_ss + (o[i] - o_ss) * decay[i]
+            else:
+                a_i = acc[i] / j[i]
+                phi[i] = o[i] * h + 0.5 * a_i * h * h
+                o[i] = o[i] + a_i * h
+        Rk = Rk @ expm_so3(np.array(phi))
+    return Rk, np.array(o)
+
+
+def level_hold_torque(R: FloatArray, Omega: FloatArray, yaw: float, k_R: float,
+                      k_Omega: float, inertia: Vec3) -> FloatArray:
+    """Lee's SO(3) attitude PD toward level at heading ``yaw`` (rad), N m, FRD.
+
+    ``R_d = R_z(yaw)``, ``Omega_d = 0``; ``e_R = (R_d^T R - R^T R_d)^v / 2`` and
+    ``tau = -k_R e_R - k_Omega Omega + Omega x J Omega`` (Lee, Leok & McClamroch 2010, eq. (11)
+    with ``Omega_d = 0``). ``R``: (3, 3) body FRD -> NED; ``Omega``: (3,) rad/s; ``k_R`` N m/rad,
+    ``k_Omega`` N m s/rad, ``inertia`` diag(J) kg m^2.
+    """
+    c, s = math.cos(yaw), math.sin(yaw)
+    R_d = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    Q = R_d.T @ R
+    e_R = 0.5 * np.array([Q[2, 1] - Q[1, 2], Q[0, 2] - Q[2, 0], Q[1, 0] - Q[0, 1]])
+    Om = np.asarray(Omega, dtype=np.float64)
+    gyro = np.cross(Om, np.asarray(inertia) * Om)
+    return np.asarray(-k_R * e_R - k_Omega * Om + gyro, dtype=np.float64)
+
+
 @dataclass
 class Failsafe:
-    """The state machine; call :meth:`update` at every control tick."""
+    """The state machine; call :meth:`update` at every control tick.
+
+    Parameters
+    ----------
+    params : timeouts and the HOLD command.
+    inertia : diag(J) of the vehicle as the controller models it, kg m^2 (default: the shipped
+        ``model.inertia``).
+    board_damping : the flight board's per-axis body-rate damping the controller assumes,
+        N m s, FRD (default: the shipped board, ``gains.damping: onboard``; zeros for a vehicle
+        without a board rate loop). :meth:`for_controller` takes both from a law's config.
+    """
 
     params: FailsafeParams = field(default_factory=FailsafeParams)
     mode: Mode = Mode.NOMINAL
     hover_thrust: float = math.nan
     fresh: int = 0
     transitions: list[Transition] = field(default_factory=list)
+    inertia: Vec3 = _MODEL.inertia
+    board_damping: Vec3 = _BOARD_DEFAULT
+    #: The last observed (NOMINAL) or dead-reckoned (HOLD) rotational state; None: none yet.
+    attitude: AttitudePrediction | None = None
+    #: Heading the level hold keeps, rad (the observed yaw when HOLD began).
+    hold_yaw: float = math.nan
     _last_t: float = math.nan
+    _predicting: bool = False
+    #: Torques sent after the anchor's time: (tick time s, (3,) N m), oldest first.
+    _sent: deque[tuple[float, FloatArray]] = field(
+        default_factory=lambda: deque(maxlen=SENT_KEPT), repr=False, compare=False)
+
+    @classmethod
+    def for_controller(cls, params: FailsafeParams, controller: object) -> Failsafe:
+        """A failsafe whose dead reckoning uses the model a law believes.
+
+        ``controller`` is a law from :mod:`quadnn_core.controllers` (its ``config``): the
+        inertia is its ``model.inertia``; the board damping is the NN law's
+        ``gains.board_damping(model)`` when ``gains.damping == "onboard"`` (else zero) or the
+        geometric law's ``gains.board_part()``. Anything else gets the defaults.
+        """
+        cfg = getattr(controller, "config", None)
+        if isinstance(cfg, NNControllerConfig):
+            g = cfg.gains
+            board = g.board_damping(cfg.model) if g.damping == "onboard" else (0.0, 0.0, 0.0)
+            return cls(params, inertia=cfg.model.inertia, board_damping=board)
+        if isinstance(cfg, GNNControllerConfig):
+            return cls(params, inertia=cfg.model.inertia, board_damping=cfg.gains.board_part())
+        return cls(params)
 
     def reset(self) -> None:
-        """Back to NOMINAL (an operator's decision after a disarm)."""
+        """Back to NOMINAL (an operator's decision after a disarm); forgets the attitude."""
         self._go(self._last_t, Mode.NOMINAL, "reset")
         self.fresh = 0
+        self.attitude = None
+        self._predicting = False
+        self._sent.clear()
 
     def _go(self, t: float, new: Mode, reason: str) -> None:
         if new is not self.mode:
@@ -115,8 +298,86 @@ class Failsafe:
         a = min(1.0, dt / self.params.hover_time_constant)
         self.hover_thrust += a * (T - self.hover_thrust)
 
-    def command(self) -> Command:
-        """The command in HOLD (descent) or DISARMED (zero)."""
-        if self.mode is Mode.HOLD and math.isfinite(self.hover_thrust):
-            return Command((1.0 - self.params.descent_fraction) * self.hover_thrust, np.zeros(3))
-        return Command(0.0, np.zeros(3))
+    def observe_attitude(self, t: float, R: FloatArray, Omega: FloatArray,
+                         tau: FloatArray | None = None, *, stamp: float | None = None) -> None:
+        """Record a NOMINAL tick for the level hold: the estimate and the torque sent.
+
+        Parameters
+        ----------
+        t : tick time, s.
+        R : (3, 3) estimated attitude, body FRD -> NED.
+        Omega : (3,) estimated body rate, rad/s, FRD.
+        tau : (3,) torque sent at this tick (held until the next), N m, FRD; None: zero.
+        stamp : time the estimate refers to (its pose's stamp), s; None: ``t``. An estimate
+            with the stamp of the previous one (no new pose) only records ``tau``, so the dead
+            reckoning starts from the last pose and replays every torque sent since.
+
+        Raises
+        ------
+        ValueError
+            On wrong shapes. A non-finite estimate or torque is ignored.
+        """
+        R = np.asarray(R, dtype=np.float64)
+        Om = np.asarray(Omega, dtype=np.float64)
+        tq = np.zeros(3) if tau is None else np.asarray(tau, dtype=np.float64)
+        if R.shape != (3, 3) or Om.shape != (3,) or tq.shape != (3,):
+            raise ValueError(f"expected R (3, 3), Omega (3,), tau (3,); got {R.shape}, "
+                             f"{Om.shape}, {tq.shape}")
+        s = float(t) if stamp is None else float(stamp)
+        if not (math.isfinite(t) and math.isfinite(s) and np.isfinite(R).all()
+                and np.isfinite(Om).all() and np.isfinite(tq).all()):
+            return
+        a = self.attitude
+        if a is None or s != a.t or self._predicting:  # a new estimate: the new anchor
+            self.attitude = AttitudePrediction(s, R.copy(), Om.copy(), self._torque_at(s))
+            while self._sent and self._sent[0][0] <= s:
+                self._sent.popleft()
+        self._sent.append((float(t), tq.copy()))
+        self._predicting = False
+
+    def _torque_at(self, s: float) -> FloatArray:
+        """The torque in force at time ``s`` (the latest sent at or before it; zero if none)."""
+        tau = np.zeros(3)
+        if self.attitude is not None and self.attitude.t <= s:
+            tau = self.attitude.tau
+        for t_i, tau_i in self._sent:
+            if t_i > s:
+                break
+            tau = tau_i
+        return tau
+
+    def _predict(self, t: float) -> tuple[FloatArray, FloatArray]:
+        """Dead-reckon the anchor to ``t`` through every torque sent since (R, Omega)."""
+        a = self.attitude
+        assert a is not None
+        R, Om, t_cur, tau = a.R, a.Omega, a.t, a.tau
+        for t_i, tau_i in self._sent:
+            if t_i > t:
+                break
+            R, Om = propagate_attitude(R, Om, tau, t_i - t_cur, self.inertia, self.board_damping)
+            t_cur, tau = max(t_cur, t_i), tau_i
+        return propagate_attitude(R, Om, tau, t - t_cur, self.inertia, self.board_damping)
+
+    def command(self, t: float | None = None) -> Command:
+        """The command in HOLD (descent) or DISARMED (zero).
+
+        With ``t`` (the tick time, s), ``hold_attitude = "level"`` and an observed attitude,
+        HOLD dead-reckons the attitude to ``t`` and returns the level-hold torque (which it then
+        assumes is held until the next call) and the tilt-compensated descent thrust; otherwise
+        HOLD returns zero torque and ``(1 - descent_fraction)`` x the hover thrust.
+        """
+        p = self.params
+        if self.mode is not Mode.HOLD or not math.isfinite(self.hover_thrust):
+            return Command(0.0, np.zeros(3))
+        T = (1.0 - p.descent_fraction) * self.hover_thrust
+        if t is None or p.hold_attitude != "level" or self.attitude is None:
+            return Command(T, np.zeros(3))
+        R, Om = self._predict(t)
+        if not self._predicting:  # first HOLD tick since the last observation
+            self.hold_yaw = yaw_of(R)
+            self._predicting = True
+        tau = level_hold_torque(R, Om, self.hold_yaw, p.k_R, p.k_Omega, self.inertia)
+        self.attitude = AttitudePrediction(max(float(t), self.attitude.t), R, Om, tau)
+        self._sent.clear()
+        cos_tilt = max(MIN_COS_TILT, float(R[2, 2]))
+        return Command(T / cos_tilt, tau)

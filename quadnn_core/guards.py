@@ -15,8 +15,9 @@ Pure functions (numpy and the standard library; no clock, no ROS). Frames as in
   and anti-windup. The adaptive state keeps the step's integration only when adaptation is on and
   the command was finite and not clamped; otherwise the pre-step snapshot is restored (on a
   clamped tick the laws would integrate an error the actuators cannot act on: wind-up). A law
-  that raises an arithmetic error (``OverflowError`` on absurd states) or a ``ValueError`` (the
-  geometric law's singular set) is treated like a non-finite command: nothing escapes.
+  that raises an arithmetic error (e.g. ``OverflowError``; the shipped laws no longer raise one on
+  absurd finite states) or a ``ValueError`` (the geometric law's singular set) is treated like a
+  non-finite command: nothing escapes.
 
 The default limits are those of the simulated airframe's X layout
 (:class:`~quadnn_core.airframe.params.RotorParams`, every rotor in ``[0, T_i_max]``):

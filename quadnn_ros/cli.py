@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from msg_bridge.bag import BagError
 from quadnn_core.airframe import Airframe
 from quadnn_core.config import ConfigError
 from quadnn_core.controllers.registry import CONTROLLERS, make_controller
@@ -24,6 +25,7 @@ from quadnn_core.metrics import disturbance_correlation, tracking_metrics, windo
 from quadnn_core.sim import ExitStatus, SimLog, simulate
 from quadnn_core.sim.log import write_csv
 from quadnn_core.trajectories import make_trajectory
+from quadnn_ros.bag_cli import add_bag_parsers
 from quadnn_ros.config import RunConfig, load_scenario, resolve_run, scenario_names
 from quadnn_ros.sweep import add_sweep_parser
 
@@ -218,6 +220,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--plot", help="write the overlaid error norms (PNG) here")
     c.set_defaults(func=cmd_compare)
     add_sweep_parser(sub)
+    add_bag_parsers(sub)
     return p
 
 
@@ -225,7 +228,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))
-    except ConfigError as exc:
+    except (ConfigError, BagError) as exc:
         print(f"quadnn: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

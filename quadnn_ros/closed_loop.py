@@ -11,7 +11,7 @@ controller with SIGINT (then SIGTERM, then SIGKILL), reads the bag back and writ
 - ``DIR/metrics.json``: the keys of ``quadnn sim --json`` computed by :mod:`quadnn_core.metrics`
   from the recorded ground truth and reference, plus ``closed_loop`` (wall time, real-time
   factor, domain, the sim's summary);
-- ``DIR/flight.png``: error norm, path and height, NN output against the true disturbance;
+- ``DIR/flight.png``: the paper's Fig. 5 (``quadnn plot``) of the recorded flight;
 - ``DIR/controller.yaml``, ``sim.yaml``, ``recorder.yaml`` and ``logs/*.log``.
 
 Ctrl-C (or SIGTERM) at any point stops every child (each runs in its own process group, and
@@ -38,7 +38,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import yaml
 
 from quadnn_core.config import ConfigError, specs, to_mapping
@@ -50,7 +49,7 @@ from quadnn_ros.config import CONTROLLER_NODE, SIM_NODE, RunConfig, load_scenari
 
 RECORDER_NODE = "quadnn_recorder"
 CONTROLLER_TOPICS = ("/cmd/wrench", "/quadnn/reference", "/quadnn/disturbance_estimate",
-                     "/quadnn/status")
+                     "/quadnn/status", "/quadnn/tick")
 NODES = ("controller", "recorder", "sim")
 #: Exit codes of the sim node (quadnn_ros.nodes.sim).
 SIM_OK, SIM_NONFINITE = 0, 3
@@ -138,7 +137,15 @@ def write_params_files(run: RunConfig, files: LoopFiles, *, controller: str, see
         sim["frame_margin"] = float(frame_margin)
     # the recorder subscribes to the sim's topics only once the controller's are matched, so the
     # sim, which waits for the recorder's subscriptions, starts with everything recorded
-    rec = {"output": str(files.bag), "wait_for_publishers": list(CONTROLLER_TOPICS)}
+    # ... and, once the controller's parameters are stored in the bag (quadnn replay --check)
+    run_meta = {"scenario": sc.name, "controller": controller, "seed": int(seed),
+                "duration": float(run.sim.duration), "metrics": dict(sc.metrics),
+                "divergence_error": float(run.sim.divergence_error)}
+    rec = {"output": str(files.bag), "wait_for_publishers": list(CONTROLLER_TOPICS),
+           "wait_for_parameters": True, "metadata": yaml.safe_dump(run_meta, sort_keys=False),
+           # receive times on the sim clock, like `ros2 bag record --use-sim-time`: a replay
+           # then plays the flight at its own pace and the stamps and log times share a base
+           "use_sim_time": True}
     for path, node, params in ((files.controller_yaml, CONTROLLER_NODE, ctrl),
                                (files.sim_yaml, SIM_NODE, sim),
                                (files.recorder_yaml, RECORDER_NODE, rec)):
@@ -237,124 +244,18 @@ def _terminate_as_interrupt() -> Iterator[None]:
 # -- reading the bag back ----------------------------------------------------------------------
 
 def read_flight(bag: Path) -> tuple[SimLog, dict[str, int]]:
-    """The run as a :class:`SimLog` (NED) from a recorded bag, and the message count per topic.
+    """The run as a :class:`SimLog` (NED) from the recorded bag, and the message count per
+    topic (:func:`quadnn_ros.flight_bag.read_flight`: one row per command with ground truth)."""
+    from quadnn_ros.flight_bag import read_flight as read
 
-    One row per control tick at which the bag holds both the ground truth (the sim, at
-    ``t_k``) and the reference (the controller, stamped ``t_k``); ``d_true``/``d_hat`` joined by
-    stamp, ``theta_norms`` held from the latest ``/quadnn/status``.
-    """
-    from geometry_msgs.msg import PoseStamped, Vector3Stamped
-    from mcap.reader import make_reader
-    from nav_msgs.msg import Odometry
-    from rclpy.serialization import deserialize_message
+    return read(bag)
 
-    from msg_bridge.messages import odometry_from_msg, pose_from_msg, vector_from_msg
-
-    truth: dict[int, Any] = {}
-    ref: dict[int, np.ndarray] = {}
-    d_true: dict[int, np.ndarray] = {}
-    d_hat: dict[int, np.ndarray] = {}
-    theta: list[tuple[int, list[float]]] = []
-    counts: dict[str, int] = {}
-
-    def ns(stamp: Any) -> int:
-        return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-
-    from diagnostic_msgs.msg import DiagnosticArray
-
-    with bag.open("rb") as f:
-        reader = make_reader(f)
-        for _schema, channel, message in reader.iter_messages():
-            topic = channel.topic
-            counts[topic] = counts.get(topic, 0) + 1
-            if topic == "/sim/ground_truth":
-                msg = deserialize_message(message.data, Odometry)
-                truth[ns(msg.header.stamp)] = odometry_from_msg(msg)[1]
-            elif topic == "/quadnn/reference":
-                msg = deserialize_message(message.data, PoseStamped)
-                ref[ns(msg.header.stamp)] = pose_from_msg(msg)[1]
-            elif topic in ("/sim/disturbance", "/quadnn/disturbance_estimate"):
-                msg = deserialize_message(message.data, Vector3Stamped)
-                target = d_true if topic == "/sim/disturbance" else d_hat
-                target[ns(msg.header.stamp)] = vector_from_msg(msg)[1]
-            elif topic == "/quadnn/status":
-                msg = deserialize_message(message.data, DiagnosticArray)
-                for st in msg.status:
-                    kv = {v.key: v.value for v in st.values}
-                    if "theta_norms" in kv:
-                        vals = [float(x) for x in kv["theta_norms"].strip("[]").split(",")]
-                        theta.append((ns(msg.header.stamp), vals))
-    stamps = sorted(set(truth) & set(ref))
-    log = SimLog.allocate(len(stamps))
-    theta.sort()
-    j, current = 0, [0.0, 0.0, 0.0]
-    for i, s in enumerate(stamps):
-        x = truth[s]
-        log.t[i] = s * 1e-9
-        log.p[i], log.v[i], log.R[i], log.Omega[i] = x.p, x.v, x.R, x.Omega
-        log.p_d[i] = ref[s]
-        if s in d_true:
-            log.d_true[i] = d_true[s]
-        if s in d_hat:
-            log.d_hat[i] = d_hat[s]
-        while j < len(theta) and theta[j][0] <= s:
-            current = theta[j][1]
-            j += 1
-        log.theta_norms[i] = current[:3]
-    return log, counts
-
-
-# -- plot ----------------------------------------------------------------------------------------
 
 def plot_flight(log: SimLog, path: Path, *, title: str = "", ss_start: float = 30.0) -> None:
-    """Error norm, x-y path, height, and the NN output against the true ``d`` (ENU for the
-    path and height, so 'up' is up)."""
-    import matplotlib
+    """The paper's Fig. 5 of the run (:func:`quadnn_ros.flight_bag.plot_fig5`)."""
+    from quadnn_ros.flight_bag import plot_fig5
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    t, err = log.t, log.error_norm
-    fig = plt.figure(figsize=(11, 8))
-    gs = fig.add_gridspec(3, 2)
-    ax = fig.add_subplot(gs[0, :])
-    ax.plot(t, 100.0 * err, lw=0.9)
-    w = t >= ss_start
-    if w.any():
-        ax.axvline(ss_start, color="0.5", ls="--", lw=0.8)
-        ax.axhline(100.0 * err[w].mean(), color="tab:green", lw=0.8,
-                   label=f"mean over t >= {ss_start:g} s: {100.0 * err[w].mean():.2f} cm")
-        ax.legend(loc="upper right", fontsize=8)
-        ax.set_ylim(0, max(3.0 * 100.0 * float(err[w].max()), 1.0))
-    ax.set_ylabel(r"$\|p_Q - p_d\|$ (cm)")
-    ax.grid(alpha=0.3)
-    ax = fig.add_subplot(gs[1:, 0])
-    ax.plot(log.p_d[:, 0], -log.p_d[:, 1], color="k", lw=0.8, label="reference")
-    ax.plot(log.p[:, 0], -log.p[:, 1], color="tab:blue", lw=0.8, label="flown")
-    ax.set_xlabel("x (m, ENU)")
-    ax.set_ylabel("y (m, ENU)")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    ax = fig.add_subplot(gs[1, 1])
-    ax.plot(t, -log.p_d[:, 2], color="k", lw=0.8, label="reference")
-    ax.plot(t, -log.p[:, 2], color="tab:blue", lw=0.8, label="flown")
-    ax.set_ylabel("height (m)")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    ax = fig.add_subplot(gs[2, 1])
-    for i, c in enumerate(("tab:red", "tab:green", "tab:blue")):
-        ax.plot(t, log.d_true[:, i], color=c, lw=0.6, alpha=0.35)
-        ax.plot(t, log.d_hat[:, i], color=c, lw=0.9, label=f"{'xyz'[i]} (NED)")
-    ax.set_ylabel(r"$\hat d$ vs $d$ (m/s$^2$)")
-    ax.set_xlabel("t (s)")
-    ax.legend(fontsize=7, ncol=3)
-    ax.grid(alpha=0.3)
-    fig.suptitle(title)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    plot_fig5(log, path, title=title, ss_start=ss_start)
 
 
 # -- the run -----------------------------------------------------------------------------------

@@ -16,8 +16,11 @@ dt since the previous tick (refused, i.e. not integrated, outside ``(0, MAX_TICK
 failsafe updated with the tick time, the newest accepted stamp and the poses accepted since
 the previous tick; in NOMINAL the law is stepped on the guarded path
 (:func:`quadnn_core.guards.guarded_step`: clamp, anti-windup, NaN substitution) and its
-unclamped thrust observed as hover thrust; in HOLD/DISARMED the failsafe's command, guarded.
-Nothing is commanded before the first pose.
+unclamped thrust observed as hover thrust and the estimate's attitude, with the torque sent, as
+the start of HOLD's level-attitude dead reckoning; in HOLD/DISARMED the failsafe's command,
+guarded.
+Nothing is commanded before the first pose (nor after a reset or a clock jump until a pose
+comes), and the first commanded tick after such ticks does not integrate (its dt is None).
 
 What the node logs goes into :attr:`ControlLoop.events` (key, level, text; the node throttles
 per key); the counters the status reports are attributes.
@@ -101,13 +104,15 @@ class ControlLoop:
         self.controller: Controller = make_controller(settings.node.controller, settings.block,
                                                       source=NODE_NAME)
         self.estimator = PoseEstimator(settings.estimator)
-        self.failsafe = Failsafe(settings.failsafe)
+        # HOLD dead-reckons the attitude with the model the law believes (as simulate() does)
+        self.failsafe = Failsafe.for_controller(settings.failsafe, self.controller)
         self.events: list[Event] = []
         self.t0: float | None = None  # stamp of the first accepted pose: t_ref = now - t0
         # What the failsafe measures the pose age from: the newest accepted stamp, the time of
         # a clock jump back (until a pose is accepted), None before the first pose / a reset.
         self.stale_ref: float | None = None
         self.fresh = 0  # poses accepted since the previous tick
+        self.newest_accepted: float | None = None  # stamp of the newest accepted pose, s
         self.last_tick: float | None = None
         self.last_dt: float | None = None  # dt of the latest tick (None: not integrated)
         self.clock_last: float | None = None
@@ -161,6 +166,7 @@ class ControlLoop:
             return PoseOutcome(False, "stamp_offset", detail)
         result = self.estimator.update(stamp, p, q)
         if result.accepted:
+            self.newest_accepted = stamp
             self.fresh += 1
             self.stale_ref = stamp
             if self.t0 is None or result.reason == "time_jump_back":
@@ -200,7 +206,10 @@ class ControlLoop:
         d_hat: FloatArray | None = None
         if mode is Mode.NOMINAL:
             if state is None or self.t0 is None:
+                # nothing commanded: the next commanded tick does not integrate across this
+                # one (so a replay of the published commands alone reproduces them)
                 self.publishing = False
+                self.last_tick = None
                 return None
             ref = self.settings.trajectory.sample(t - self.t0)
             cmd = self._law_command(t, dt, state, ref)
@@ -228,6 +237,9 @@ class ControlLoop:
                             substitute_name=name)
         g = step.guarded
         self._book(t, g, "law")
+        # the attitude HOLD starts from: this estimate, its pose's stamp, the torque sent
+        fs.observe_attitude(t, state.R, state.Omega, g.command.tau,
+                            stamp=self.estimator.state.stamp)
         if integrate and g.clamped:  # anti-windup: the snapshot was restored
             self.n_windup_skips += 1
         if not g.nonfinite and not g.thrust_clamped:  # a clamped T says nothing of hover
@@ -238,7 +250,7 @@ class ControlLoop:
     def _failsafe_command(self, t: float) -> Command:
         fs = self.failsafe
         substitute, name = hold_substitute(fs.params, fs.hover_thrust)
-        g = guard_command(fs.command(), self.settings.limits, substitute, name)
+        g = guard_command(fs.command(t), self.settings.limits, substitute, name)
         self._book(t, g, "failsafe")
         return g.command
 
@@ -324,6 +336,8 @@ class ControlLoop:
         if not kept:
             self.n_adaptive_resets += 1
         self.controller = ctrl
+        model = Failsafe.for_controller(self.failsafe.params, ctrl)  # the new model's J, D
+        self.failsafe.inertia, self.failsafe.board_damping = model.inertia, model.board_damping
         self.events.append(Event("info", f"controller {ctrl.name} rebuilt; adaptive state "
                                          f"{'kept' if kept else 'reset'}"))
 

@@ -73,7 +73,9 @@ class NodeConfig:
                          doc="timer: compute at every timer tick (deterministic, lockstep); "
                              "pose: when a tick is due, compute on the first pose that "
                              "arrives (lowest pose-to-command latency on a real vehicle), or "
-                             "on the timer if no pose comes within pose_wait")
+                             "on the timer if no pose comes within pose_wait (needs a live "
+                             "pose stream: not for the lockstep sim, which waits for the "
+                             "command before it publishes the next frame)")
     pose_wait: float = param(0.015, unit="s", lo=0.0, hi=1.0,
                              doc="trigger pose: longest wait for a pose after a tick is due")
 
@@ -88,6 +90,10 @@ class TopicNames:
     disturbance: str = param("/quadnn/disturbance_estimate",
                              doc="geometry_msgs/Vector3Stamped out: d_hat, world ENU, m/s^2")
     status: str = param("/quadnn/status", doc="diagnostic_msgs/DiagnosticArray out, 2 Hz")
+    tick: str = param("/quadnn/tick",
+                      doc="sensor_msgs/TimeReference out at every command: header.stamp = the "
+                          "command's stamp, time_ref = stamp of the newest pose it used (for "
+                          "quadnn replay --check)")
 
 
 @dataclass(frozen=True)
@@ -204,7 +210,7 @@ def plain(value: Any) -> Any:
         else list(value)
 
 
-def _nest(flat: Mapping[str, Any]) -> dict[str, Any]:
+def nest(flat: Mapping[str, Any]) -> dict[str, Any]:
     """Dotted keys -> nested mapping (the layout of the ``ros__parameters`` block)."""
     out: dict[str, Any] = {}
     for key, value in flat.items():
@@ -247,7 +253,7 @@ def build_settings(value: Callable[[str], Any]) -> Settings:
     fs = resolve_failsafe(node.stale_timeout, _prefixed(
         FAILSAFE_PREFIX, lambda: _read(FailsafeParams, FAILSAFE_PREFIX, get)))
     limits = _prefixed(LIMITS_PREFIX, lambda: _read(OutputLimits, LIMITS_PREFIX, get))
-    block = _nest({n: get(n) for n in block_names()})
+    block = nest({n: get(n) for n in block_names()})
     nn_config(block, source=NODE_NAME)
     ia_config(block, source=NODE_NAME)
     gnn_config(block, source=NODE_NAME)

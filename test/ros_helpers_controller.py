@@ -25,6 +25,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -256,6 +257,7 @@ class Rig:
         self.publish_poses = False
         self.poses_sent = 0
         self.last_pose_stamp_ns: int | None = None
+        self.stream_stamps_ns: deque[int] = deque(maxlen=100_000)  # the stream's pose stamps
         self.sim_time_ns = 1_000_000_000  # starts at 1 s
         self.clock_running = True
         self._clock_step_ns = round(clock_step * 1e9)
@@ -338,6 +340,7 @@ class Rig:
         if self.publish_poses:
             self._publish(t_ns, self.pose_enu, self.pose_q)
             self.last_pose_stamp_ns = t_ns
+            self.stream_stamps_ns.append(t_ns)
         for stamp_ns, offset, pos, q in injected:
             stamp = stamp_ns if stamp_ns is not None else t_ns + round(offset * 1e9)
             self._publish(stamp, pos or self.pose_enu, q or self.pose_q)

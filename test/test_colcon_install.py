@@ -40,7 +40,7 @@ def test_colcon_build_installs_the_executables_and_ros2_run_finds_them(tmp_path:
     install = tmp_path / "install"
     exe = install / "quadnn_ros" / "lib" / "quadnn_ros" / "controller"
     params = install / "quadnn_ros" / "share" / "quadnn_ros" / "params" / "controller.yaml"
-    for name in ("controller", "sim", "recorder", "quadnn"):
+    for name in ("controller", "sim", "recorder", "replay", "quadnn"):
         assert (exe.parent / name).exists(), name
     assert params.exists()
     # ros2 run's lookup: <prefix of the package in the ament index>/lib/<package>/<executable>

@@ -79,6 +79,30 @@ def call_srv(r: Any, client: Any, request: Any) -> Any:
     return r.call(client.call_async(request), 5.0, client.srv_name)
 
 
+@pytest.mark.parametrize("flying", [{"trigger": "pose"}], indirect=True)
+def test_pose_trigger_computes_each_command_on_a_fresh_pose_at_45_hz(flying: Any) -> None:
+    import numpy as np
+
+    r = flying
+    start_poses(r)
+    n0 = r.wrench.count()
+    wait_until(lambda: r.wrench.count() >= n0 + 135, 10.0, "3 s of commands", r.proc)
+    got = r.wrench.since(n0)
+    stamps = np.array([m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+                       for _, m in got])
+    rate = (len(stamps) - 1) / ((stamps[-1] - stamps[0]) * 1e-9)
+    poses = np.array(r.stream_stamps_ns)
+    newest = poses[np.searchsorted(poses, stamps, side="right") - 1]
+    age_ms = (stamps - newest) * 1e-6
+    print(f"\ntrigger pose: {rate:.2f} Hz; command - newest pose: median "
+          f"{np.median(age_ms):.2f} ms, {np.mean(age_ms < 3.0):.0%} within 3 ms")
+    assert abs(rate - RATE) <= 1.0
+    # a timer-driven command waits 0-10 ms for its tick (about 30 % within 3 ms); these
+    # follow their pose by the transport and compute time
+    assert np.mean(age_ms < 3.0) >= 0.7
+    assert next_status(r, publishing="true")["trigger"] == "pose"
+
+
 def test_hover_commands_at_45_hz_with_hover_thrust_and_full_status(flying: Any) -> None:
     r = flying
     # given the node is up but no pose has arrived: it says so and commands nothing

@@ -48,6 +48,23 @@ def test_non_finite_stamp_is_refused() -> None:
         frames.sec_to_stamp(float("nan"))
 
 
+@pytest.mark.parametrize(("t", "stamp"), [
+    (-(2.0**31), (-(2**31), 0)),  # the int32 ends of Time.sec, to the nanosecond
+    (2.0**31 - 0.5, (2**31 - 1, 500_000_000)),
+    (-0.25, (-1, 750_000_000)),
+])
+def test_stamps_at_the_ends_of_the_int32_seconds_convert(t: float,
+                                                         stamp: tuple[int, int]) -> None:
+    assert frames.sec_to_stamp(t) == stamp
+
+
+@pytest.mark.parametrize("t", [2.0**31, -(2.0**31) - 1e-6, 1e300, -1.7976931348623157e308])
+def test_stamps_beyond_the_int32_seconds_are_refused_naming_the_range(t: float) -> None:
+    with pytest.raises(ValueError, match=r"outside the range of builtin_interfaces/Time "
+                                         r"\[-2147483648, 2147483648\) s"):
+        frames.sec_to_stamp(t)
+
+
 @pytest.mark.parametrize("seed", range(5))
 def test_pose_message_round_trip(seed: int) -> None:
     rng = np.random.default_rng(seed)

@@ -7,18 +7,16 @@ What must hold (the documented contract):
   used with a reason code, a rejected sample changes nothing but the counts, and an accepted
   estimate is finite with ``|v| <= max_speed`` and ``|Omega| <= max_rate``;
 - the laws, on any state inside a physical envelope or with NaN/inf in it, raise at most the
-  documented ``ValueError`` (only the geometric law does: its singular set, ``cos(inf)`` of an
-  infinite yaw) and give finite commands on physical states;
+  documented ``ValueError`` (only the geometric law does, on its singular set; a non-finite
+  yaw reference gives it a non-finite command, like any other non-finite input) and give finite
+  commands on physical states; the NN and IA laws on absurd finite states (~1e300 m) or dt
+  (1e300 s) give a finite command and keep their weights inside the radial guards' bounds;
 - the node's guarded path (:func:`quadnn_core.guards.guarded_step`) never raises and never
   returns a NaN, inf or out-of-limit command, whatever the state and dt, and leaves the adaptive
   state untouched unless it integrated;
 - the bridge converts any message field (NaN, inf, huge) without raising, round-trips finite
-  values exactly, and refuses only non-finite stamps (``ValueError``).
-
-Two gaps found here are pinned as strict xfails (the core and the bridge are not this file's to
-change): the NN/IA laws raise ``OverflowError`` on absurd finite states (~1e150 m) or dt (1e300 s)
-— the node's guarded path absorbs it — and ``msg_bridge.messages.time_msg`` raises
-``OverflowError`` for a finite stamp beyond ~1.8e299 s.
+  values exactly, and refuses only stamps a ``builtin_interfaces/Time`` cannot hold (non-finite,
+  or outside its int32 seconds) with a ``ValueError`` that says which.
 """
 
 from __future__ import annotations
@@ -212,8 +210,33 @@ def test_every_law_raises_at_most_the_documented_error_on_nonfinite_states(
     try:
         with np.errstate(all="ignore"):
             ctrl.step(*xr, dt)
-    except ValueError:  # the documented class (the geometric law: singular set, cos(inf))
-        assert kind == "gnn"
+    except ValueError as exc:  # the documented one: the geometric law's singular set
+        assert kind == "gnn" and ("singular" in str(exc) or "near-zero" in str(exc))
+
+
+@pytest.mark.parametrize("yaw", [math.inf, -math.inf, math.nan])
+def test_a_nonfinite_yaw_reference_gives_the_geometric_law_a_nonfinite_command_not_an_error(
+        yaw: float) -> None:
+    # given a hovering vehicle and a reference whose heading is not a number
+    x = VehicleState.at_rest(np.array([0.0, 0.0, -1.0]))
+    ref = ReferenceSample(np.array([0.0, 0.0, -1.0]), yaw=yaw)
+    # when the raw law steps: a non-finite torque, no exception
+    with np.errstate(all="ignore"):
+        cmd = fresh("gnn").step(x, ref, 0.02)
+    assert not np.isfinite(cmd.tau).all()
+    # and the guarded path replaces it by the failsafe's descent
+    substitute, name = hold_substitute(FailsafeParams(), 2.4)
+    step = guarded_step(fresh("gnn"), x, ref, 0.02, LIMITS, adapt=True, substitute=substitute,
+                        substitute_name=name)
+    assert step.guarded.substituted == "hold" and not step.integrated
+    assert step.guarded.command.T == pytest.approx(0.97 * 2.4)
+
+
+def test_the_nn_yaw_hold_on_an_infinite_yaw_reference_gives_a_nonfinite_command() -> None:
+    ctrl = make_controller("nn", {"gains": {"yaw_hold": True}})
+    cmd = ctrl.step(VehicleState.at_rest(np.array([0.0, 0.0, -1.0])),
+                    ReferenceSample(np.array([0.0, 0.0, -1.0]), yaw=math.inf), 0.02)
+    assert math.isfinite(cmd.T) and not math.isfinite(float(cmd.tau[2]))
 
 
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -242,15 +265,26 @@ def test_the_guarded_path_never_raises_and_never_returns_a_nonfinite_command(
         assert adapt and not step.guarded.clamped
 
 
-@pytest.mark.xfail(raises=OverflowError, strict=True,
-                   reason="core gap: nn_adaptive squares Python floats of absurd size; the "
-                          "node's guarded path absorbs it (see the property above)")
-@pytest.mark.parametrize(("p_x", "dt"), [(1e300, 0.02), (1.0, 1e300)], ids=["huge_p", "huge_dt"])
-def test_the_raw_nn_law_on_absurd_inputs(p_x: float, dt: float) -> None:
-    ctrl = fresh("nn")
-    with np.errstate(all="ignore"):
-        ctrl.step(VehicleState.at_rest(np.array([p_x, 0.0, -1.0])),
-                  ReferenceSample(np.array([0.0, 0.0, -1.0])), dt)
+@pytest.mark.parametrize("kind", ["nn", "ia"])
+@pytest.mark.parametrize(("p_x", "dt"), [(1e300, 0.02), (-1e300, 0.02), (1.0, 1e300),
+                                         (1e300, 1e300)],
+                         ids=["huge_p", "huge_negative_p", "huge_dt", "huge_p_and_dt"])
+def test_the_raw_nn_law_on_absurd_inputs_gives_finite_commands_and_bounded_weights(
+        kind: str, p_x: float, dt: float) -> None:
+    ctrl = fresh(kind)
+    ac = ctrl.config.adaptation  # type: ignore[attr-defined]
+    x = VehicleState.at_rest(np.array([p_x, 0.0, -1.0]))
+    ref = ReferenceSample(np.array([0.0, 0.0, -1.0]))
+    for _ in range(3):  # the later steps use the weights the absurd step produced
+        with np.errstate(all="ignore"):  # the RBF of a 1e300 m input underflows to 0
+            cmd = ctrl.step(x, ref, dt)
+        assert math.isfinite(cmd.T) and np.isfinite(cmd.tau).all()
+        st_ = ctrl.snapshot()
+        assert np.isfinite(st_.theta_hat_T).all() and np.isfinite(st_.psi_hat).all()
+        # the radial guards' spheres (module docstring of nn_adaptive)
+        assert (np.linalg.norm(st_.theta_hat_T, axis=1)
+                <= (ac.theta_B + ac.theta_eps1) * (1 + 1e-12)).all()
+        assert np.linalg.norm(st_.psi_hat) <= (ac.psi_B + ac.psi_eps1) * (1 + 1e-12)
 
 
 # -- the output guard -------------------------------------------------------------------------
@@ -313,20 +347,25 @@ def test_finite_poses_wrenches_and_vectors_round_trip(
 @needs_msgs
 @FAST
 @given(ANY, vec(ANY))
-def test_nonfinite_commands_convert_and_only_nonfinite_stamps_are_refused(
+def test_nonfinite_commands_convert_and_only_unrepresentable_stamps_are_refused(
         x: float, tau: np.ndarray) -> None:
     msg = bridge.wrench_to_msg(0.0, Command(x, tau))  # the bridge converts; the guard decides
     assert np.array_equal([msg.wrench.force.z], [x], equal_nan=True)
-    if math.isfinite(x) and abs(x) < 1e15:
-        assert bridge.time_of(bridge.time_msg(x)) == pytest.approx(x, rel=1e-12, abs=1e-9)
-    elif not math.isfinite(x):
+    if not math.isfinite(x):
         with pytest.raises(ValueError, match="not finite"):
+            bridge.time_msg(x)
+    elif -(2.0**31) <= x < 2.0**31 - 1.0:  # Time.sec is an int32
+        assert bridge.time_of(bridge.time_msg(x)) == pytest.approx(x, rel=1e-12, abs=1e-9)
+    elif abs(x) > 2.0**31 + 1.0:
+        with pytest.raises(ValueError, match="outside the range"):
             bridge.time_msg(x)
 
 
 @needs_msgs
-@pytest.mark.xfail(raises=OverflowError, strict=True,
-                   reason="bridge gap: sec_to_stamp rounds t * 1e9, which overflows for "
-                          "|t| > 1.8e299 s (finite, so not caught as 'not finite')")
-def test_time_msg_of_an_absurd_finite_stamp() -> None:
-    bridge.time_msg(1e300)
+@pytest.mark.parametrize("t", [1e300, -1e300, 1.7976931348623157e308, 1e15, 2.0**31,
+                               -(2.0**31) - 1.0])
+def test_time_msg_of_an_absurd_finite_stamp_is_a_clear_value_error(t: float) -> None:
+    with pytest.raises(ValueError) as err:
+        bridge.time_msg(t)
+    # names the value and the representable range
+    assert repr(t) in str(err.value) and "[-2147483648, 2147483648) s" in str(err.value)

@@ -130,11 +130,13 @@ def test_stale_mocap_holds_within_a_tick_then_disarms_and_stays_disarmed_until_r
     hold = wrenches_after(r, t_hold)
     assert len(hold) >= 5
     for m in hold:
+        # the level hold dead-reckons from the last estimate: level and still here, so its
+        # torque is ~0 and its thrust the descent fraction of hover (no tilt to make up for)
         assert m.wrench.force.z == pytest.approx(0.97 * float(v["failsafe.hover_thrust_n"]),
-                                                 rel=1e-5)  # the status prints 6 digits
+                                                 rel=1e-3)
         assert 0.9 * HOVER < m.wrench.force.z < HOVER
         t = m.wrench.torque
-        assert (t.x, t.y, t.z) == (0.0, 0.0, 0.0)
+        assert max(abs(t.x), abs(t.y), abs(t.z)) <= 1e-3
     # when the pose age passes disarm_timeout: DISARMED within a tick, zero thrust
     v = status_where(r, timeout=15.0, **{"failsafe.mode": "disarmed"})
     t_dis = float(v["failsafe.last_transition_s"])
@@ -275,11 +277,12 @@ def test_an_absurd_first_pose_never_lets_a_nonfinite_command_out(sim_node: Any) 
     r.inject(pos=(1e300, 0.0, 1.0))
     status_where(r, poses_accepted="1")
     fly(r)
-    # then the law's overflow is replaced, reported, and flight resumes on the good poses
-    v = wait_until(lambda: (s := r.status.last()) is not None
-                   and int(status_values(s)["guard.substituted_commands"]) >= 1
-                   and status_values(s), 10.0, "a substituted command", r.proc)
-    assert "law" in v["guard.last_substitution"]
+    # then the law's answer to it is clamped (or, were it not finite, replaced), reported,
+    # and flight resumes on the good poses
+    wait_until(lambda: (s := r.status.last()) is not None
+               and (int(status_values(s)["guard.substituted_commands"])
+                    + int(status_values(s)["saturation.ticks"])) >= 1,
+               10.0, "a clamped or substituted command", r.proc)
     status_where(r, timeout=10.0, **{"failsafe.mode": "nominal", "estimate": "valid"})
     wait_sim(r, 0.3)
     cmds = [m for _, m in r.wrench.since(0)]
@@ -288,7 +291,8 @@ def test_an_absurd_first_pose_never_lets_a_nonfinite_command_out(sim_node: Any) 
         assert all(math.isfinite(x) for x in (w.force.z, w.torque.x, w.torque.y, w.torque.z))
         assert 0.0 <= w.force.z <= 5.452
     assert cmds[-1].wrench.force.z == pytest.approx(HOVER, rel=0.05)
-    assert "command replaced" in r.log_path.read_text()
+    log = r.log_path.read_text()
+    assert "command replaced" in log or "command saturated" in log
 
 
 def test_a_1khz_pose_flood_with_a_burst_keeps_45_hz_commands(tmp_path: Path) -> None:

@@ -302,12 +302,14 @@ def silent_main() -> int:
 
 # -- recorder ----------------------------------------------------------------------------
 
-def record_a_flight(tmp: Path, duration: float) -> tuple[Path, dict[str, Any]]:
+def record_a_flight(tmp: Path, duration: float,
+                    compression: str = "zstd") -> tuple[Path, dict[str, Any]]:
     bag = tmp / "flight.mcap"
     with processes(tmp) as procs:
         # Gate on the command topic, as the closed-loop runner does: the recorder subscribes to
         # the sim's topics (which the sim waits for) only once the commands are matched too.
-        start_recorder(procs, bag, "wait_for_publishers:=['/cmd/wrench']")
+        start_recorder(procs, bag, "wait_for_publishers:=['/cmd/wrench']",
+                       f"compression:={compression}")
         got = start_responder(procs)
         start_sim(procs, duration, recorder=True)
         assert procs.wait("sim", 60.0) == 0, procs.log("sim")
@@ -327,7 +329,9 @@ def expected_counts(duration: float, commands: int, republished: int) -> dict[st
             "/cmd/wrench": commands, "/clock": len(instants) + republished}
 
 
-def test_recorded_bag_is_read_back_by_rosbags_and_mcap_ros2(tmp_path: Path) -> None:
+@pytest.mark.parametrize("compression", ["zstd", "lz4"])
+def test_recorded_bag_is_read_back_by_rosbags_and_mcap_ros2(tmp_path: Path,
+                                                            compression: str) -> None:
     from mcap.reader import make_reader
     from mcap_ros2.reader import read_ros2_messages
     from rclpy.serialization import deserialize_message
@@ -336,7 +340,7 @@ def test_recorded_bag_is_read_back_by_rosbags_and_mcap_ros2(tmp_path: Path) -> N
     from quadnn_ros.nodes.recorder import message_class
 
     duration = 3.0
-    bag, seen = record_a_flight(tmp_path, duration)
+    bag, seen = record_a_flight(tmp_path, duration, compression)
     summary = json.loads((tmp_path / "sim_summary.json").read_text())
     want = expected_counts(duration, len(seen["commands"]), summary["clock_republishes"])
 
@@ -348,7 +352,7 @@ def test_recorded_bag_is_read_back_by_rosbags_and_mcap_ros2(tmp_path: Path) -> N
         assert {s.encoding for s in summary.schemas.values()} == {"ros2msg"}
         assert {c.message_encoding for c in summary.channels.values()} == {"cdr"}
         assert all("offered_qos_profiles" in c.metadata for c in summary.channels.values())
-        assert all(ci.compression == "zstd" for ci in summary.chunk_indexes)
+        assert all(ci.compression == compression for ci in summary.chunk_indexes)
         raw = Counter()
         for schema, channel, msg in reader.iter_messages():
             m = deserialize_message(msg.data, message_class(schema.name))
@@ -438,6 +442,29 @@ def test_sigkilled_recorder_leaves_its_complete_chunks_readable(tmp_path: Path) 
           f"readable ({dict(messages)}); reading stopped at the tail with {error or 'no error'}")
     assert messages["/mocap/pose"] > 0 and messages["/sim/ground_truth"] > 0
     assert messages["/clock"] > 0
+
+    # every complete chunk on disk is readable: count the messages chunk by chunk up to the
+    # first incomplete record, and compare with what the bag tools keep and recover
+    from mcap.stream_reader import breakup_chunk
+
+    in_chunks = 0
+    with bag.open("rb") as f:
+        try:
+            for rec in StreamReader(f, emit_chunks=True, validate_crcs=True).records:
+                if type(rec).__name__ == "Chunk":
+                    in_chunks += sum(isinstance(r, Message) for r in breakup_chunk(rec, True))
+        except (McapError, EOFError, ValueError):
+            pass
+    from msg_bridge.bag import BagError, open_bag, recover
+
+    with pytest.raises(BagError, match="truncated"):
+        open_bag(bag)
+    kept = open_bag(bag, tolerant=True)
+    assert len(kept) == in_chunks == sum(messages.values())
+    fixed = tmp_path / "recovered.mcap"
+    assert recover(bag, fixed).messages == in_chunks
+    with AnyReader([fixed]) as r:
+        assert sum(1 for _ in r.messages()) == in_chunks
 
 
 if __name__ == "__main__":

@@ -130,7 +130,9 @@ def _desired_attitude(
     b3, b3_1, b3_2 = _unit_derivatives(
         (-A[0], -A[1], -A[2]), (-A1[0], -A1[1], -A1[2]), (-A2[0], -A2[1], -A2[2])
     )
-    cy, sy = math.cos(yaw), math.sin(yaw)
+    # cos(inf) raises; a non-finite heading makes b1d (and so the command) NaN, like any other
+    # non-finite input, for the guarded path to replace
+    cy, sy = (math.cos(yaw), math.sin(yaw)) if math.isfinite(yaw) else (math.nan, math.nan)
     h = (cy, sy, 0.0)
     h1 = (-sy * yaw_rate, cy * yaw_rate, 0.0)
     yr2 = yaw_rate * yaw_rate

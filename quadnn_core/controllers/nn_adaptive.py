@@ -9,6 +9,9 @@ then integrated over ``dt`` by explicit Euler, followed by a radial guard that r
 weight vector whose norm exceeds ``B + eps1`` back onto that sphere. The continuous projection
 keeps the norm inside ``B + eps1``; the guard makes the same bound hold exactly for the discrete
 scheme (explicit Euler alone can overshoot it at coarse ``dt``). Guard activations are counted.
+The adaptive laws saturate ``e`` (m/s) and ``dt`` (s) at :data:`ABSURD` = 1e30: an absurd finite
+state (~1e300 m) or dt (1e300 s) then cannot overflow their squares, and the guards keep the
+weights bounded; below that bound the arithmetic is unchanged (bit for bit).
 """
 
 from __future__ import annotations
@@ -24,6 +27,11 @@ from quadnn_core.controllers.rbf import CollinearRBF, ConstantFeature
 from quadnn_core.types import Command, ReferenceSample, VehicleState
 
 FloatArray = NDArray[np.float64]
+
+#: Bound (m/s on ``e``, s on ``dt``) beyond which the adaptive laws saturate their inputs: far
+#: outside any physical value, and small enough that no square in ``_adapt`` overflows for
+#: gains of any plausible size (the products stay below ~1e130 with the shipped ones).
+ABSURD = 1e30
 
 
 @dataclass
@@ -200,7 +208,9 @@ class NNAdaptiveController:
         gd = float(state.Omega[2])
         if g.yaw_hold:
             yaw = math.atan2(float(state.R[1, 0]), float(state.R[0, 0]))
-            gd += g.k_yaw * math.remainder(yaw - reference.yaw, 2.0 * math.pi)
+            err = yaw - reference.yaw
+            # remainder(inf) raises; a non-finite error gives a non-finite command instead
+            gd += g.k_yaw * (math.remainder(err, 2.0 * math.pi) if math.isfinite(err) else err)
         return gd
 
     def step(self, state: VehicleState, reference: ReferenceSample, dt: float) -> Command:
@@ -234,13 +244,20 @@ class NNAdaptiveController:
         ad = self.state
         if not ac.enabled or dt <= 0.0:
             return False
+        e_s = e.tolist()
+        S = ABSURD
+        if dt > S or not (-S < e_s[0] < S and -S < e_s[1] < S and -S < e_s[2] < S):
+            # absurd inputs (a state ~1e300 m, dt ~1e300 s) would overflow the squares below:
+            # saturate them at ABSURD (NaN stays NaN); the radial guards then bound the weights
+            dt = min(dt, S)
+            e_s = [min(S, max(-S, x)) for x in e_s]
         th = ad.theta_hat_T
         xx = np.einsum("ij,ij->i", th, th).tolist()
         ww = float(W @ W)
         h = dt * ac.K_theta
         B, B2 = ac.theta_B, ac.theta_B * ac.theta_B
         c = 1.0 / (2.0 * (ac.theta_eps1**2 + 2.0 * ac.theta_eps1 * B) ** 4 * B2)
-        e_l, dh = e.tolist(), d_hat.tolist()
+        e_l, dh = list(e_s), d_hat.tolist()
         lim2 = (B + ac.theta_eps1) ** 2
         keep = [0.0, 0.0, 0.0]
         active = False
@@ -264,8 +281,7 @@ class NNAdaptiveController:
         # eqs. (17)-(18) on three scalars
         eps = self.config.gains.eps_tanh
         psi = ad.psi_hat.tolist()
-        lam = [math.tanh(ei / eps) * ei - ac.k2 * pi for ei, pi in zip(e.tolist(), psi,
-                                                                      strict=True)]
+        lam = [math.tanh(ei / eps) * ei - ac.k2 * pi for ei, pi in zip(e_s, psi, strict=True)]
         pp = psi[0] ** 2 + psi[1] ** 2 + psi[2] ** 2
         Bp2 = ac.psi_B**2
         if pp > Bp2:

@@ -149,7 +149,8 @@ def simulate(
     mocap = config.sensing == "mocap"
     faults = faults or FaultSchedule()
     estimator = PoseEstimator(config.estimator) if mocap else None
-    failsafe = Failsafe(config.failsafe)
+    # dead reckoning in HOLD uses the model the law believes (as the node's failsafe does)
+    failsafe = Failsafe.for_controller(config.failsafe, controller)
     session = VehicleSession(
         airframe,
         airframe.initial_state(np.array(config.initial_position),
@@ -187,8 +188,10 @@ def simulate(
         if mode is Mode.NOMINAL:
             cmd = controller.step(x, ref, ctrl_period)
             failsafe.observe_thrust(cmd.T, ctrl_period)
+            if estimate is not None:  # what the node has: the estimate and its pose's stamp
+                failsafe.observe_attitude(t, x.R, x.Omega, cmd.tau, stamp=last_stamp)
         else:
-            cmd = failsafe.command()
+            cmd = failsafe.command(t)
         session.set_command(cmd)
         log.mode[row] = _MODE_CODE[mode]
         k_ctrl += 1

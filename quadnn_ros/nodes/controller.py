@@ -114,6 +114,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import TimeReference
 from std_srvs.srv import SetBool, Trigger
 
 from msg_bridge.messages import (
@@ -255,6 +256,10 @@ class ControllerNode(Node):
                                                event_callbacks=quiet_pub)
         self._pub_status = self.create_publisher(DiagnosticArray, t.status, 10,
                                                  event_callbacks=quiet_pub)
+        self._pub_tick = self.create_publisher(TimeReference, t.tick, 10,
+                                               event_callbacks=quiet_pub)
+        self._tick_msg = TimeReference(source=NODE_NAME)
+        self._newest_pose_stamp: Any = None  # header.stamp (Time) of the newest accepted pose
         self._srv_reset = self.create_service(Trigger, "~/reset", self._on_reset)
         self._srv_adapt = self.create_service(SetBool, "~/set_adaptation", self._on_set_adaptation)
         self._timer = self.create_timer(1.0 / s.node.control_rate, self._on_timer)
@@ -396,6 +401,7 @@ class ControllerNode(Node):
         outcome = self._loop.on_pose(now, stamp, p, q)
         if outcome.accepted:
             self._pose_rx.add(now)
+            self._newest_pose_stamp = msg.header.stamp
         self._log_events()
 
     def _log_events(self) -> None:
@@ -465,6 +471,11 @@ class ControllerNode(Node):
             msg = vector_to_msg(out.t, out.d_hat)
             msg.header.stamp = stamp
             self._pub_dist.publish(msg)
+        if self._newest_pose_stamp is not None:
+            tick = self._tick_msg
+            tick.header.stamp = stamp
+            tick.time_ref = self._newest_pose_stamp
+            self._pub_tick.publish(tick)
 
     def _on_status(self) -> None:
         now, t = self._now()

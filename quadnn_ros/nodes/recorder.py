@@ -10,13 +10,24 @@ receive time for types without a header). Subscriptions are raw: nothing is dese
 Parameters: ``output`` (path), ``topics`` (string array), ``wait_for_publishers`` (topics to
 have matched before the others are subscribed), ``flush_period`` (wall s: a chunk is closed at
 least that often, so a SIGKILL loses at most that much), ``chunk_size`` (bytes),
-``queue_depth``. SIGINT/SIGTERM stop the recording: the queued messages are drained, then the
-summary is written and the file closed; a second signal skips the drain.
+``compression`` (``zstd | lz4 | none``), ``queue_depth``, ``parameters_of`` (nodes whose
+parameters are stored), ``wait_for_parameters`` (also hold the gate until they are stored) and
+``metadata`` (a YAML mapping stored as the ``quadnn_run`` metadata record). SIGINT/SIGTERM stop
+the recording: the queued messages are drained, then the summary is written and the file
+closed; a second signal skips the drain.
+
+Parameters in the bag. For each node of ``parameters_of`` (default ``/quadnn_controller``) the
+recorder lists and reads every parameter through the node's standard parameter services as soon
+as they answer, and writes an MCAP metadata record ``ros_parameters:<node>`` holding
+``parameters`` (a YAML mapping, full dotted name -> value) and ``node_clock_ns`` (the
+recorder's clock when the values were read). Later changes are in the recorded
+``/parameter_events``. ``quadnn replay --check`` rebuilds the controller's configuration from
+them.
 """
 
 from __future__ import annotations
 
-import importlib
+import json
 import os
 import re
 import signal
@@ -34,8 +45,12 @@ from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.parameter import parameter_value_to_python
+from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
+
+from msg_bridge.bag import message_class
 
 NODE_NAME = "quadnn_recorder"
 
@@ -47,13 +62,21 @@ QUADNN_TOPICS: dict[str, str] = {
     "/quadnn/reference": "geometry_msgs/msg/PoseStamped",
     "/quadnn/disturbance_estimate": "geometry_msgs/msg/Vector3Stamped",
     "/quadnn/status": "diagnostic_msgs/msg/DiagnosticArray",
+    "/quadnn/tick": "sensor_msgs/msg/TimeReference",
     "/sim/ground_truth": "nav_msgs/msg/Odometry",
     "/sim/disturbance": "geometry_msgs/msg/Vector3Stamped",
     "/clock": "rosgraph_msgs/msg/Clock",
+    "/parameter_events": "rcl_interfaces/msg/ParameterEvent",
 }
 #: Topics whose publishers are known to be reliable (DESIGN.md section 7 and the sim node):
 #: recorded reliably. Everything else is subscribed best-effort, which matches any publisher.
-RELIABLE_TOPICS = frozenset({"/cmd/wrench", "/sim/ground_truth", "/sim/disturbance", "/clock"})
+RELIABLE_TOPICS = frozenset({"/cmd/wrench", "/sim/ground_truth", "/sim/disturbance", "/clock",
+                             "/parameter_events", "/quadnn/tick"})
+#: Metadata record names.
+PARAMETERS_RECORD = "ros_parameters:"
+RUN_RECORD = "quadnn_run"
+COMPRESSIONS = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
+                "none": CompressionType.NONE}
 
 _SEPARATOR = "=" * 80
 # rosbag2's dependency scan of a .msg text (rosbag2_cpp LocalMessageDefinitionSource).
@@ -130,12 +153,6 @@ def full_definition(type_name: str, shares: list[Path] | None = None) -> str:
     return append(type_name)
 
 
-def message_class(type_name: str) -> Any:
-    """The generated Python class of ``pkg/msg/Name``."""
-    pkg, name = _split_type(type_name)
-    return getattr(importlib.import_module(f"{pkg}.msg"), name)
-
-
 def has_header(cls: Any) -> bool:
     """Whether the first field of the message is a ``std_msgs/Header``."""
     fields = list(cls.get_fields_and_field_types().items())
@@ -168,6 +185,27 @@ def qos_yaml(profiles: list[QoSProfile]) -> str:
     return yaml.safe_dump(items, sort_keys=False).strip() if items else ""
 
 
+def run_metadata(text: str) -> dict[str, str]:
+    """The ``metadata`` parameter (a YAML mapping) as MCAP metadata (string values)."""
+    if not text.strip():
+        return {}
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ValueError(f"parameter 'metadata': not YAML: {' '.join(str(exc).split())}") from None
+    if not isinstance(doc, dict):
+        raise ValueError("parameter 'metadata': expected a YAML mapping, got "
+                         f"{type(doc).__name__}")
+    return {str(k): v if isinstance(v, str) else json.dumps(v)
+            for k, v in doc.items()}
+
+
+def _plain(value: Any) -> Any:
+    """rclpy parameter values (``array.array``) -> YAML-safe Python values."""
+    return value if value is None or isinstance(value, bool | int | float | str) else \
+        [_plain(v) for v in value]
+
+
 # -- the node ----------------------------------------------------------------------------------
 
 class Recorder:
@@ -198,6 +236,20 @@ class Recorder:
             description="subscribe to these topics first and to the others only once each of "
                         "them has a matched publisher, so that a peer waiting for this "
                         "recorder's subscriptions knows these are being recorded too"))
+        n.declare_parameter("compression", "zstd", ParameterDescriptor(
+            type=ParameterType.PARAMETER_STRING, read_only=True,
+            description="chunk compression: zstd | lz4 | none"))
+        n.declare_parameter("parameters_of", ["/quadnn_controller"], ParameterDescriptor(
+            type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True,
+            description="nodes whose parameters are stored in the bag's metadata "
+                        "(ros_parameters:<node>)"))
+        n.declare_parameter("wait_for_parameters", False, ParameterDescriptor(
+            type=ParameterType.PARAMETER_BOOL, read_only=True,
+            description="with wait_for_publishers: open the gate only once the parameters "
+                        "of every parameters_of node are stored"))
+        n.declare_parameter("metadata", "", ParameterDescriptor(
+            type=ParameterType.PARAMETER_STRING, read_only=True,
+            description="YAML mapping stored as the quadnn_run metadata record"))
         self.output = Path(n.get_parameter("output").value)
         self.topics = list(n.get_parameter("topics").value)
         self.flush_period = float(n.get_parameter("flush_period").value)
@@ -208,12 +260,26 @@ class Recorder:
             raise ValueError(f"parameter 'flush_period': {self.flush_period} < 0")
         if self.depth < 1:
             raise ValueError(f"parameter 'queue_depth': {self.depth} < 1")
+        compression = str(n.get_parameter("compression").value)
+        if compression not in COMPRESSIONS:
+            raise ValueError(f"parameter 'compression': {compression!r} is not one of "
+                             f"{', '.join(COMPRESSIONS)}")
+        run_meta = run_metadata(str(n.get_parameter("metadata").value))
         self.shares = share_dirs()
         self.output.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.output, "wb")  # closed in close()
         self.writer = Writer(self._file, chunk_size=int(n.get_parameter("chunk_size").value),
-                             compression=CompressionType.ZSTD)
+                             compression=COMPRESSIONS[compression])
         self.writer.start(profile="ros2", library=f"{NODE_NAME} (python mcap)")
+        if run_meta:
+            self.writer.add_metadata(RUN_RECORD, run_meta)
+        self._param_clients = {
+            name: AsyncParameterClient(n, name)
+            for name in (str(x) for x in n.get_parameter("parameters_of").value) if name}
+        # node -> (step "list" | "get", names, in-flight future)
+        self._params_pending: dict[str, tuple[str, list[str], Any]] = {}
+        self.parameters_stored: set[str] = set()
+        self._wait_params = bool(n.get_parameter("wait_for_parameters").value)
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._subs: dict[str, Any] = {}
@@ -256,21 +322,57 @@ class Recorder:
             if topic not in self._subs and topic in QUADNN_TOPICS:
                 self._subscribe(topic, QUADNN_TOPICS[topic])
 
+    def _fetch_parameters(self) -> None:
+        """Advance the parameter reads of the ``parameters_of`` nodes: list, then get, then
+        store (each step when the previous answer is in; a lost answer is asked again)."""
+        for name, client in self._param_clients.items():
+            if name in self.parameters_stored:
+                continue
+            step = self._params_pending.get(name)
+            if step is None:
+                if client.services_are_ready():
+                    self._params_pending[name] = ("list", [], client.list_parameters())
+                continue
+            kind, names, fut = step
+            if not fut.done():
+                continue
+            answer = fut.result()
+            if answer is None:
+                del self._params_pending[name]
+                continue
+            if kind == "list":
+                names = list(answer.result.names)
+                self._params_pending[name] = ("get", names, client.get_parameters(names))
+                continue
+            del self._params_pending[name]
+            values = {k: _plain(parameter_value_to_python(v))
+                      for k, v in zip(names, answer.values, strict=True)}
+            self.writer.add_metadata(f"{PARAMETERS_RECORD}{name}", {
+                "parameters": yaml.safe_dump(values, sort_keys=True),
+                "node_clock_ns": str(self.node.get_clock().now().nanoseconds)})
+            self.parameters_stored.add(name)
+            self.node.get_logger().info(f"stored the {len(values)} parameters of {name}")
+
     def _discover(self) -> None:
         """Subscribe to topics of unknown type once they show up; open the gate."""
+        if len(self.parameters_stored) < len(self._param_clients):
+            self._fetch_parameters()
         if any(t not in self._subs for t in self._allowed):
             graph = dict(self.node.get_topic_names_and_types())
             for topic in self._allowed:
                 if topic not in self._subs and graph.get(topic):
                     self._subscribe(topic, graph[topic][0])
                     self.node.get_logger().info(f"recording {topic} [{graph[topic][0]}]")
-        if self._gate and all(t in self._subs and self._subs[t].get_publisher_count() > 0
-                              for t in self._gate):
+        params_ready = not self._wait_params or \
+            len(self.parameters_stored) == len(self._param_clients)
+        if self._gate and params_ready and all(
+                t in self._subs and self._subs[t].get_publisher_count() > 0 for t in self._gate):
             self.node.get_logger().info(f"publishers matched on {', '.join(self._gate)}")
             self._gate = []
             self._allowed = list(self.topics)
             self._subscribe_allowed()
-        if not self._gate and len(self._subs) == len(self.topics):
+        if not self._gate and len(self._subs) == len(self.topics) and \
+                len(self.parameters_stored) == len(self._param_clients):
             self._graph_timer.cancel()
 
     def _channel(self, topic: str, type_name: str) -> int:

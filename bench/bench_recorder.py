@@ -1,0 +1,129 @@
+"""Recorder throughput: messages per second written without a drop, and bytes per minute.
+
+Starts ``.venv/bin/recorder`` (the installed console script) on an isolated domain and publishes
+the closed loop's topic mix at ``k`` times its rates for ``--seconds`` of wall time each:
+``/mocap/pose`` 100 Hz, ``/clock`` 140 Hz (a clock per frame and per tick), ``/cmd/wrench``,
+``/quadnn/reference``, ``/quadnn/disturbance_estimate``, ``/quadnn/tick``, ``/sim/ground_truth``
+and ``/sim/disturbance`` at 45 Hz, ``/quadnn/status`` at 2 Hz (about 560 messages/s at k = 1).
+Every message is a real one of its type (sizes as in flight). After SIGINT the bag is read back
+(:mod:`msg_bridge.bag`) and its message count per topic compared with what was published: a
+drop is a message published (reliable topics) or sent (best-effort) that is not in the file.
+Bytes per minute are the file size over the recorded span at k = 1.
+
+Run: ``.venv/bin/python bench/bench_recorder.py [--seconds 10] [--factors 1 5 20 50]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import random
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+RATES = {"/mocap/pose": 100.0, "/clock": 140.0, "/cmd/wrench": 45.0,
+         "/quadnn/reference": 45.0, "/quadnn/disturbance_estimate": 45.0,
+         "/quadnn/tick": 45.0, "/sim/ground_truth": 45.0, "/sim/disturbance": 45.0,
+         "/quadnn/status": 2.0}
+
+
+def messages() -> dict[str, object]:
+    import numpy as np
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import TimeReference
+
+    from msg_bridge.messages import odometry_to_msg, pose_to_msg, vector_to_msg, wrench_to_msg
+    from quadnn_core.types import Command, VehicleState
+
+    x = VehicleState(np.array([0.1, 0.2, -1.0]), np.zeros(3), np.eye(3), np.zeros(3))
+    status = DiagnosticArray(status=[DiagnosticStatus(
+        name="quadnn_controller", message="flying",
+        values=[KeyValue(key=f"key.{i:02d}", value="0.123456") for i in range(45)])])
+    return {
+        "/mocap/pose": pose_to_msg(1.0, x.p, x.R),
+        "/clock": Clock(),
+        "/cmd/wrench": wrench_to_msg(1.0, Command(2.4, np.array([0.01, -0.02, 0.0]))),
+        "/quadnn/reference": pose_to_msg(1.0, x.p, x.R),
+        "/quadnn/disturbance_estimate": vector_to_msg(1.0, np.array([0.1, 0.2, 0.3])),
+        "/quadnn/tick": TimeReference(source="quadnn_controller"),
+        "/sim/ground_truth": odometry_to_msg(1.0, x),
+        "/sim/disturbance": vector_to_msg(1.0, np.array([0.1, 0.2, 0.3])),
+        "/quadnn/status": status,
+    }
+
+
+def run(k: float, seconds: float, out: Path) -> dict[str, float]:
+    import rclpy
+    from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+
+    from msg_bridge.bag import open_bag
+
+    domain = random.randint(100, 200)
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    exe = Path(sys.executable).parent / "recorder"
+    rec = subprocess.Popen([str(exe), "--ros-args", "-p", f"output:={out}",
+                            "-p", "parameters_of:=['']"],
+                           env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = rclpy.create_node("recorder_bench", context=ctx)
+    msgs = messages()
+    reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    pubs = {t: node.create_publisher(type(m), t, reliable if t in
+                                     ("/cmd/wrench", "/sim/ground_truth", "/sim/disturbance",
+                                      "/clock") else qos_profile_sensor_data)
+            for t, m in msgs.items()}
+    deadline = time.monotonic() + 20.0
+    while not all(p.get_subscription_count() for p in pubs.values()):
+        if time.monotonic() > deadline:
+            raise SystemExit("the recorder did not subscribe to every topic within 20 s")
+        time.sleep(0.02)
+    time.sleep(0.5)
+    sent = dict.fromkeys(msgs, 0)
+    period = {t: 1.0 / (r * k) for t, r in RATES.items()}
+    due = {t: time.monotonic() for t in msgs}
+    t0 = time.monotonic()
+    t_end = t0 + seconds
+    while (now := time.monotonic()) < t_end:
+        for t in msgs:
+            while due[t] <= now:
+                pubs[t].publish(msgs[t])
+                sent[t] += 1
+                due[t] += period[t]
+        time.sleep(max(0.0, min(due.values()) - time.monotonic()))
+    wall = time.monotonic() - t0
+    time.sleep(1.0)
+    rec.send_signal(signal.SIGINT)
+    rec.wait(timeout=30)
+    node.destroy_node()
+    rclpy.try_shutdown(context=ctx)
+    got = open_bag(out).counts()
+    total_sent = sum(sent.values())
+    total_got = sum(got.get(t, 0) for t in msgs)
+    return {"k": k, "sent_per_s": total_sent / wall, "recorded": total_got, "sent": total_sent,
+            "dropped": total_sent - total_got, "bytes": out.stat().st_size, "wall": wall}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--factors", type=float, nargs="+", default=[1.0, 5.0, 20.0, 50.0])
+    args = ap.parse_args()
+    print(f"load average {os.getloadavg()[0]:.2f}, {os.cpu_count()} cores")
+    with tempfile.TemporaryDirectory() as tmp:
+        for k in args.factors:
+            r = run(k, args.seconds, Path(tmp) / f"k{k:g}.mcap")
+            mb_min = r["bytes"] / r["wall"] * 60 / 1e6
+            print(f"x{k:g}: {r['sent_per_s']:.0f} msg/s published for {r['wall']:.1f} s, "
+                  f"{r['recorded']}/{r['sent']} recorded ({r['dropped']} dropped), "
+                  f"{mb_min:.2f} MB per minute")
+
+
+if __name__ == "__main__":
+    main()

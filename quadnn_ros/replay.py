@@ -1,0 +1,395 @@
+"""``quadnn replay``: play a bag back over DDS, or recompute its commands and compare.
+
+**Regression check** (:func:`check_bag`, ``quadnn replay BAG --check``). The controller's
+configuration is rebuilt from the parameters the recorder stored in the bag (metadata record
+``ros_parameters:/quadnn_controller``; ``--params FILE`` instead, ``--set KEY=VALUE`` on top) with
+:func:`quadnn_ros.settings.settings_from_values`, the function the node builds its own with; a
+:class:`~quadnn_ros.loop.ControlLoop` (the node's estimator, failsafe, guarded law and reference)
+is fed the recorded mocap poses through :func:`msg_bridge.messages.pose_from_msg`, and ticked at
+the stamp of every recorded ``/cmd/wrench``. Before the tick at ``t`` it receives, in the
+order recorded, the poses the node had taken by then: those up to the stamp the node reported
+for that command on ``/quadnn/tick`` (``sensor_msgs/TimeReference``: ``time_ref`` = stamp of the
+newest pose the command used), or, in a bag without that topic, those stamped up to ``t``.
+Live parameter changes recorded on ``/parameter_events`` for the node are applied before the
+first tick at or after their stamp. Each recomputed command is compared field by field
+(``force.x/y/z``, ``torque.x/y/z`` of the ``WrenchStamped``, FLU) with the recorded one; a
+difference beyond ``atol + rtol |recorded|`` (defaults 1e-9 N or N m and 1e-9: the same code
+on the same inputs gives the same bits on one machine; the margin covers libm and BLAS rounding
+between machines, which a replay, being open loop, does not amplify) is a mismatch. The
+report names the first differing message (its index on the topic, its stamp, the field and both
+values) and counts all of them.
+
+Exactness: with ``/quadnn/tick`` the poses are exactly those the node used, in real time too,
+as long as the recorder received every pose the node did (the pose topic is best effort: a
+frame one of them lost shows up as a mismatch). Without it the rule is exact for lockstep bags
+of latency-free mocap (the sim publishes every frame stamped up to a tick before the tick).
+The node's ticks that published nothing (before the first pose) are not in the bag and need not
+be: the node does not integrate across them (:class:`~quadnn_ros.loop.ControlLoop`).
+
+**Playback** (:func:`play_bag`, ``quadnn replay BAG``): like ``ros2 bag play``: every message (or
+those of ``--topics``) published raw, with its recorded QoS reliability, at its recorded
+``log_time`` spacing divided by ``--rate``; ``--clock`` also publishes ``/clock`` from the bag's
+times (the recorded ``/clock`` topic is then skipped), so nodes with ``use_sim_time`` follow the
+bag. The controller node can be driven by it.
+
+Exit codes (CLI): 0 pass / played, 1 mismatch, 2 bad input (bag, parameters; one line naming the
+file, topic or key).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from msg_bridge.bag import Bag, BagError, BagMessage, open_bag
+from quadnn_core.config import ConfigError, flatten
+from quadnn_ros.loop import ControlLoop, TickOutput
+from quadnn_ros.settings import (
+    NODE_NAME,
+    Settings,
+    all_specs,
+    block_names,
+    estimator_names,
+    settings_from_values,
+    structural_names,
+)
+
+PARAMETERS_RECORD = "ros_parameters:"
+CONTROLLER_NODE = f"/{NODE_NAME}"
+WRENCH_FIELDS = ("force.x", "force.y", "force.z", "torque.x", "torque.y", "torque.z")
+ATOL, RTOL = 1e-9, 1e-9
+#: Receive times further than this from the stamps (median) are taken to be on another clock.
+SAME_CLOCK_NS = 1_000_000_000
+
+
+# -- parameters ---------------------------------------------------------------------------------
+
+def recorded_parameters(bag: Bag, node: str = CONTROLLER_NODE) -> tuple[dict[str, Any], int]:
+    """The parameters the recorder stored for ``node`` and the recorder clock then (ns)."""
+    record = bag.metadata.get(f"{PARAMETERS_RECORD}{node}")
+    if record is None:
+        have = ", ".join(k.removeprefix(PARAMETERS_RECORD) for k in bag.metadata
+                         if k.startswith(PARAMETERS_RECORD)) or "none"
+        raise BagError(bag.path, f"no parameters of {node} in the bag's metadata (stored for: "
+                                 f"{have}); pass --params FILE with the node's parameters")
+    try:
+        values = yaml.safe_load(record.get("parameters", ""))
+        stamp = int(record.get("node_clock_ns", "0"))
+    except (yaml.YAMLError, ValueError) as exc:
+        raise BagError(bag.path, f"metadata {PARAMETERS_RECORD}{node} is unreadable: "
+                                 f"{' '.join(str(exc).split())}") from None
+    if not isinstance(values, dict):
+        raise BagError(bag.path, f"metadata {PARAMETERS_RECORD}{node}: 'parameters' is not a "
+                                 "mapping")
+    return values, stamp
+
+
+def params_file_values(path: Path, node: str = NODE_NAME) -> dict[str, Any]:
+    """The flat parameters of ``node`` in a ROS 2 ``--params-file``."""
+    from quadnn_ros.config import read_yaml
+
+    doc = read_yaml(path)
+    block = doc.get(node) or doc.get(f"/{node}") or doc.get("/**") if isinstance(doc, dict) \
+        else None
+    params = block.get("ros__parameters") if isinstance(block, dict) else None
+    if not isinstance(params, dict):
+        raise ConfigError(str(path), node, "no '<node>: ros__parameters:' block for the "
+                                           "controller")
+    return flatten(params)
+
+
+def parse_overrides(items: Iterable[str]) -> dict[str, Any]:
+    """``KEY=VALUE`` strings (VALUE in YAML: ``1.5``, ``[1.0, 2.0]``, ``true``) -> mapping,
+    ints written for a double parameter taken as doubles. Raises :class:`ConfigError`."""
+    table = all_specs()
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ConfigError("--set", item, "expected KEY=VALUE")
+        if key not in table:
+            raise ConfigError("--set", key, f"unknown parameter (not declared by {NODE_NAME})")
+        try:
+            value = yaml.safe_load(text)
+        except yaml.YAMLError:
+            value = text
+        kind = table[key].kind
+        if kind == "double" and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        elif kind == "double_array" and isinstance(value, list):
+            value = [float(v) if isinstance(v, int) and not isinstance(v, bool) else v
+                     for v in value]
+        out[key] = value
+    return out
+
+
+def _param_events(bag: Bag, node: str) -> list[tuple[int, dict[str, Any]]]:
+    """``(stamp ns, {name: value})`` of the recorded parameter changes of ``node``."""
+    if "/parameter_events" not in bag.topics():
+        return []
+    from rclpy.parameter import parameter_value_to_python
+
+    out = []
+    for m in bag.messages(["/parameter_events"]):
+        ev = bag.decode(m)
+        if ev.node != node:
+            continue
+        changed = {p.name: parameter_value_to_python(p.value)
+                   for p in (*ev.new_parameters, *ev.changed_parameters)}
+        if changed:
+            stamp = int(ev.stamp.sec) * 1_000_000_000 + int(ev.stamp.nanosec)
+            out.append((stamp, {k: v if isinstance(v, bool | int | float | str) else list(v)
+                                for k, v in changed.items()}))
+    return out
+
+
+# -- the check ----------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Mismatch:
+    """One recomputed command field that differs from the recorded one."""
+
+    index: int  # position of the recorded message on the wrench topic
+    stamp: float  # s
+    field: str
+    recomputed: float
+    recorded: float
+
+    def text(self, topic: str) -> str:
+        rec = "no command" if math.isnan(self.recomputed) else f"{self.recomputed!r}"
+        return (f"{topic} message #{self.index} (stamp {self.stamp:.9f} s): {self.field} "
+                f"recomputed {rec}, recorded {self.recorded!r}")
+
+
+@dataclass
+class CheckReport:
+    """Outcome of :func:`check_bag`."""
+
+    bag: Path
+    topic: str
+    params_source: str
+    atol: float
+    rtol: float
+    compared: int = 0
+    mismatched: int = 0  # messages with at least one differing field
+    first: Mismatch | None = None
+    max_abs_diff: dict[str, float] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return self.compared > 0 and self.mismatched == 0
+
+    def text(self) -> str:
+        worst = max(self.max_abs_diff.values(), default=0.0)
+        head = (f"{self.bag}: {self.compared} commands on {self.topic} recomputed with the "
+                f"parameters of {self.params_source}; tolerance {self.atol:g} + {self.rtol:g} "
+                f"|recorded|; largest difference {worst:.3g}")
+        lines = [head, *self.notes]
+        if self.ok:
+            lines.append("PASS: every recomputed command matches the recorded one")
+        elif self.compared == 0:
+            lines.append("FAIL: no command was compared")
+        else:
+            assert self.first is not None
+            lines.append(f"FAIL: {self.mismatched} of {self.compared} commands differ; first: "
+                         f"{self.first.text(self.topic)}")
+        return "\n".join(lines)
+
+
+def _fields(msg: Any) -> tuple[float, ...]:
+    f, t = msg.wrench.force, msg.wrench.torque
+    return (f.x, f.y, f.z, t.x, t.y, t.z)
+
+
+def _settings_for(bag: Bag, params_file: Path | None, overrides: Mapping[str, Any]
+                  ) -> tuple[Settings, dict[str, Any], str, int]:
+    if params_file is not None:
+        values, taken_ns, source = params_file_values(params_file), 0, str(params_file)
+    else:
+        values, taken_ns = recorded_parameters(bag)
+        source = f"{bag.path} (metadata {PARAMETERS_RECORD}{CONTROLLER_NODE})"
+    values = {**values, **overrides}
+    if overrides:
+        source += " with " + ", ".join(f"{k}={v!r}" for k, v in overrides.items())
+    return settings_from_values(values, source=source), values, source, taken_ns
+
+
+def check_bag(path: Path | str, *, overrides: Mapping[str, Any] | None = None,
+              params_file: Path | None = None, atol: float = ATOL,
+              rtol: float = RTOL) -> CheckReport:
+    """Recompute every recorded command of the bag (see the module docstring).
+
+    Raises :class:`BagError` (bad bag, missing topic or parameters) and :class:`ConfigError`
+    (parameters that do not build a configuration).
+    """
+    from msg_bridge.messages import pose_from_msg, wrench_to_msg
+
+    bag = open_bag(path)
+    settings, values, source, taken_ns = _settings_for(bag, params_file, overrides or {})
+    topics = settings.topics
+    bag.require(topics.pose, "the mocap poses the controller flew on")
+    bag.require(topics.wrench, "the commands to compare")
+    report = CheckReport(bag.path, topics.wrench, source, atol, rtol)
+    events = [] if params_file is not None else \
+        [e for e in _param_events(bag, CONTROLLER_NODE) if e[0] > taken_ns]
+    if events:
+        report.notes.append(f"applying {len(events)} recorded parameter change(s) of "
+                            f"{CONTROLLER_NODE}")
+    loop = ControlLoop(settings)
+    # which poses each tick had: the node's /quadnn/tick (exact), else their stamps (lockstep)
+    used: dict[int, int] = {}
+    if bag.counts().get(topics.tick, 0):
+        for m in bag.messages([topics.tick]):
+            ref = bag.decode(m).time_ref
+            used[m.publish_time] = int(ref.sec) * 1_000_000_000 + int(ref.nanosec)
+    else:
+        report.notes.append(f"note: no {topics.tick} in the bag: each tick is taken to have "
+                            "had every pose stamped up to it (exact for lockstep bags)")
+    poses = list(bag.messages([topics.pose]))  # receive order
+    wrenches = sorted(bag.messages([topics.wrench]), key=lambda m: (m.publish_time, m.index))
+    names = {"block": set(block_names()), "structural": structural_names(),
+             "estimator": set(estimator_names())}
+    j = 0
+    t_prev = 0  # ns, the previous tick: the node took these poses between it and this one
+    for wm in wrenches:
+        t_ns = wm.publish_time
+        while events and events[0][0] <= t_ns:
+            _stamp, change = events.pop(0)
+            values.update(change)
+            new = settings_from_values(values, source=source)
+            loop.reconfigure(new, set(change), block_names=names["block"],
+                             structural=names["structural"], estimator_names=names["estimator"])
+        upto = used.get(t_ns, t_ns)
+        while j < len(poses) and poses[j].publish_time <= upto:
+            m = poses[j]
+            stamp, p, q = pose_from_msg(bag.decode(m), ned=loop.settings.node.mocap_is_ned)
+            # the node's clock at the receipt: the recorder's receive time if on the stamps'
+            # clock, kept between the previous tick and this one (the node took the pose
+            # then; the recorder's clock may lag or lead the node's)
+            now = m.log_time if abs(m.log_time - m.publish_time) < SAME_CLOCK_NS else \
+                m.publish_time
+            t_prev = min(max(now, t_prev), t_ns)
+            loop.on_pose(t_prev * 1e-9, stamp, p, q)
+            j += 1
+        t_prev = max(t_prev, t_ns)
+        t = t_ns * 1e-9  # the node's own expression for its clock
+        out: TickOutput | None = loop.tick(t)
+        recorded = _fields(bag.decode(wm))
+        recomputed = (math.nan,) * 6 if out is None else _fields(wrench_to_msg(t, out.command))
+        report.compared += 1
+        bad = False
+        for name, a, b in zip(WRENCH_FIELDS, recomputed, recorded, strict=True):
+            diff = abs(a - b)
+            if not diff <= atol + rtol * abs(b):
+                bad = True
+                if report.first is None:
+                    report.first = Mismatch(wm.index, t, name, a, b)
+            if math.isfinite(diff):
+                report.max_abs_diff[name] = max(report.max_abs_diff.get(name, 0.0), diff)
+            else:
+                report.max_abs_diff[name] = math.inf
+        report.mismatched += bad
+        loop.take_events()
+    return report
+
+
+# -- playback -------------------------------------------------------------------------------------
+
+@dataclass
+class PlayStats:
+    published: dict[str, int] = field(default_factory=dict)
+    wall_s: float = 0.0
+
+
+def _reliable(bag: Bag, topic: str) -> bool:
+    """Whether the recorded publishers of ``topic`` offered reliable QoS."""
+    for ch in bag.channels.values():
+        if ch.topic == topic:
+            text = ch.metadata.get("offered_qos_profiles", "")
+            try:
+                profiles = yaml.safe_load(text) or []
+            except yaml.YAMLError:
+                return False
+            return bool(profiles) and all(
+                isinstance(p, dict) and p.get("reliability") == "reliable" for p in profiles)
+    return False
+
+
+def play_bag(path: Path | str, *, rate: float = 1.0, topics: Sequence[str] | None = None,
+             clock: bool = False, wait_for_subscribers: float = 0.0,
+             start_offset: float = 0.0) -> PlayStats:
+    """Publish the bag's messages over DDS with their recorded timing (see the module).
+
+    ``wait_for_subscribers`` (wall s): before starting, wait up to that long for every topic to
+    have a subscriber. Raises :class:`BagError` for a bad bag or an unknown topic.
+    """
+    import rclpy
+    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from rosgraph_msgs.msg import Clock
+
+    from msg_bridge.bag import message_class
+
+    if not rate > 0.0:
+        raise ConfigError("--rate", "rate", f"{rate!r} must be > 0")
+    bag = open_bag(path)
+    types = bag.topics()
+    chosen = list(types) if not topics else list(topics)
+    for t in chosen:
+        if t not in types:
+            raise BagError(bag.path, f"not in the bag (topics: {', '.join(sorted(types))})", t)
+    if clock:
+        chosen = [t for t in chosen if t != "/clock"]
+    msgs: list[BagMessage] = list(bag.messages(chosen))
+    stats = PlayStats({t: 0 for t in chosen})
+    if not msgs:
+        return stats
+    rclpy.init()
+    node = rclpy.create_node("quadnn_replay")
+    try:
+        pubs = {}
+        for t in chosen:
+            try:
+                cls = message_class(types[t])
+            except (ImportError, AttributeError, ValueError):
+                raise BagError(bag.path, f"cannot publish type {types[t]!r}: not installed",
+                               t) from None
+            rel = ReliabilityPolicy.RELIABLE if _reliable(bag, t) else \
+                ReliabilityPolicy.BEST_EFFORT
+            pubs[t] = node.create_publisher(cls, t, QoSProfile(
+                history=HistoryPolicy.KEEP_LAST, depth=100, reliability=rel))
+        clock_pub = node.create_publisher(Clock, "/clock", 10) if clock else None
+        deadline = time.monotonic() + wait_for_subscribers
+        while wait_for_subscribers > 0 and time.monotonic() < deadline and \
+                not all(p.get_subscription_count() > 0 for p in pubs.values()):
+            rclpy.spin_once(node, timeout_sec=0.01)
+        t_first = msgs[0].log_time + int(start_offset * 1e9)
+        wall0 = time.monotonic()
+        for m in msgs:
+            if m.log_time < t_first:
+                continue
+            due = wall0 + (m.log_time - t_first) * 1e-9 / rate
+            while (delay := due - time.monotonic()) > 0:
+                time.sleep(min(delay, 0.05))
+            if clock_pub is not None:
+                c = Clock()
+                c.clock.sec, c.clock.nanosec = divmod(m.log_time, 1_000_000_000)
+                clock_pub.publish(c)
+            pubs[m.topic].publish(m.data)
+            stats.published[m.topic] += 1
+        stats.wall_s = time.monotonic() - wall0
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return stats
+
+
+__all__ = ["CheckReport", "Mismatch", "check_bag", "parse_overrides", "play_bag",
+           "recorded_parameters"]

@@ -1,0 +1,287 @@
+"""Bags: the golden flights replay exactly, every reader reads them, bad bags say what is wrong.
+
+The golden bags of ``test/data/`` are real closed-loop flights (``make golden``,
+:mod:`quadnn_ros.golden`): controller, sim and recorder over DDS, ``clelia_mass`` for 10 s, one
+per controller. ``quadnn replay --check`` recomputes every recorded command from the recorded
+poses and parameters with the node's own code (:class:`quadnn_ros.loop.ControlLoop`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from collections import Counter
+from pathlib import Path
+
+import pytest
+
+from quadnn_core.controllers.registry import CONTROLLERS
+
+pytest.importorskip("rclpy")
+
+DATA = Path(__file__).resolve().parent / "data"
+GOLDEN = {c: DATA / f"golden_{c}.mcap" for c in CONTROLLERS}
+
+
+def quadnn(*args: str) -> int:
+    from quadnn_ros.cli import main
+
+    return main([str(a) for a in args])
+
+
+def error_line(capsys: pytest.CaptureFixture[str]) -> str:
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1, err
+    return lines[0]
+
+
+@pytest.mark.parametrize("controller", CONTROLLERS)
+def test_golden_bag_is_small_and_passes_the_replay_check(
+        controller: str, capsys: pytest.CaptureFixture[str]) -> None:
+    bag = GOLDEN[controller]
+    assert bag.stat().st_size < 2_000_000
+    assert quadnn("replay", bag, "--check") == 0
+    out = capsys.readouterr().out
+    assert "PASS" in out and "largest difference 0" in out, out
+    assert "450 commands" in out  # 10 s at 45 Hz, every one compared
+
+
+@pytest.mark.parametrize(("controller", "gain"), [
+    ("nn", "gains.k_lambda=2.0"), ("ia", "ia.k_I=11.0"), ("gnn", "gnn.gains.k_R=0.6")])
+def test_changing_one_gain_fails_the_check_naming_the_first_message(
+        controller: str, gain: str, capsys: pytest.CaptureFixture[str]) -> None:
+    assert quadnn("replay", GOLDEN[controller], "--check", "--set", gain) == 1
+    out = capsys.readouterr().out
+    assert "FAIL" in out and "first: /cmd/wrench message #" in out, out
+    assert "recomputed" in out and "recorded" in out
+    assert gain.split("=")[0] in out  # the report says which parameters it used
+
+
+def test_a_tighter_tolerance_is_honoured_and_the_default_is_stated(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    assert quadnn("replay", GOLDEN["nn"], "--check", "--atol", "0", "--rtol", "0") == 0
+    assert "tolerance 0 + 0 |recorded|" in capsys.readouterr().out
+
+
+def test_every_reader_reads_the_golden_bags_message_for_message() -> None:
+    from mcap_ros2.reader import read_ros2_messages
+    from rclpy.serialization import deserialize_message
+    from rosbags.highlevel import AnyReader
+
+    from msg_bridge.bag import message_class, open_bag
+
+    for bag_path in GOLDEN.values():
+        bag = open_bag(bag_path)
+        ours = Counter(m.topic for m in bag.messages())
+        for m in bag.messages():
+            deserialize_message(m.data, message_class(m.type_name))
+        with AnyReader([bag_path]) as r:
+            theirs = Counter()
+            for conn, _t, data in r.messages():
+                r.deserialize(data, conn.msgtype)
+                theirs[conn.topic] += 1
+        assert theirs == ours
+        assert Counter(m.channel.topic for m in read_ros2_messages(str(bag_path))) == ours
+        assert {"/mocap/pose", "/cmd/wrench", "/quadnn/tick", "/sim/ground_truth"} <= set(ours)
+
+
+def test_golden_bags_store_the_controller_parameters_and_the_run() -> None:
+    from msg_bridge.bag import open_bag
+    from quadnn_ros.flight_bag import run_description
+    from quadnn_ros.replay import recorded_parameters
+
+    for controller, path in GOLDEN.items():
+        bag = open_bag(path)
+        values, _ = recorded_parameters(bag)
+        assert values["controller"] == controller
+        assert values["use_sim_time"] is True
+        assert run_description(bag)["scenario"] == "clelia_mass"
+
+
+def test_quadnn_plot_writes_fig5_from_a_golden_bag(tmp_path: Path) -> None:
+    out = tmp_path / "fig5.png"
+    assert quadnn("plot", GOLDEN["nn"], "--out", out) == 0
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 50_000
+
+
+def test_quadnn_metrics_of_a_bag_has_the_keys_of_quadnn_sim(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from quadnn_ros.cli import metrics_of, run_scenario
+
+    assert quadnn("metrics", GOLDEN["nn"], "--ss-start", "5", "--json", tmp_path / "m.json") == 0
+    m = json.loads((tmp_path / "m.json").read_text())
+    log, _ = run_scenario("clelia_mass", "nn", 0, duration=10.0)
+    core = metrics_of(log, {"ss_start": 5.0})
+    assert set(core) <= set(m)
+    assert m["status"] == "completed" and m["controller"] == "nn"
+    # the ROS flight and the core-only flight of the same scenario agree (issue 4's 10 %)
+    assert abs(m["ss_mean_err_m"] - core["ss_mean_err_m"]) <= max(
+        0.10 * core["ss_mean_err_m"], 0.005)
+
+
+# -- bad bags ----------------------------------------------------------------------------------
+
+def _write_bag(path: Path, topics: dict[str, str], n: int = 3,
+               payload: bytes = b"\x00\x01\x00\x00") -> None:
+    from mcap.writer import Writer
+
+    with path.open("wb") as f:
+        w = Writer(f)
+        w.start(profile="ros2", library="test")
+        for topic, type_name in topics.items():
+            sid = w.register_schema(type_name, "ros2msg", b"")
+            cid = w.register_channel(topic, "cdr", sid)
+            for i in range(n):
+                w.add_message(cid, i, payload, i, i)
+        w.finish()
+
+
+@pytest.mark.parametrize("command", [("replay", "--check"), ("metrics",), ("plot",)])
+def test_a_truncated_bag_is_refused_in_one_line_naming_the_file(
+        command: tuple[str, ...], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    data = GOLDEN["nn"].read_bytes()
+    bag = tmp_path / "cut.mcap"
+    bag.write_bytes(data[: len(data) // 2])
+    extra = ("--out", str(tmp_path / "f.png")) if command == ("plot",) else ()
+    assert quadnn(command[0], bag, *command[1:], *extra) == 2
+    line = error_line(capsys)
+    assert str(bag) in line and "truncated" in line and "quadnn bag recover" in line
+
+
+def test_a_corrupt_bag_is_refused_naming_where(tmp_path: Path,
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    from mcap.reader import make_reader
+
+    with GOLDEN["nn"].open("rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes  # type: ignore[union-attr]
+    mid = chunks[len(chunks) // 2]
+    data = bytearray(GOLDEN["nn"].read_bytes())
+    at = mid.chunk_start_offset + mid.chunk_length // 2
+    data[at:at + 64] = bytes(64)  # zeros inside a compressed chunk: it no longer checks out
+    bag = tmp_path / "corrupt.mcap"
+    bag.write_bytes(bytes(data))
+    assert quadnn("replay", bag, "--check") == 2
+    line = error_line(capsys)
+    assert str(bag) in line and ("corrupt" in line or "truncated" in line), line
+
+
+@pytest.mark.parametrize(("content", "expected"), [
+    (None, "no such file"), (b"", "empty file"), (b"not a bag at all", "not an MCAP file")])
+def test_a_missing_or_foreign_file_is_refused(content: bytes | None, expected: str,
+                                              tmp_path: Path,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    bag = tmp_path / "x.mcap"
+    if content is not None:
+        bag.write_bytes(content)
+    assert quadnn("metrics", bag) == 2
+    assert expected in error_line(capsys)
+
+
+def test_a_bag_without_the_pose_topic_names_the_topic(tmp_path: Path,
+                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    from msg_bridge.bag import open_bag
+    from quadnn_ros.replay import recorded_parameters  # noqa: F401  (the check needs params)
+
+    src = open_bag(GOLDEN["nn"])
+    bag = tmp_path / "nopose.mcap"
+    from mcap.writer import Writer
+
+    with bag.open("wb") as f:
+        w = Writer(f)
+        w.start(profile="ros2", library="test")
+        for name, meta in src.metadata.items():
+            w.add_metadata(name, meta)
+        ids = {}
+        for m in src.messages():
+            if m.topic == "/mocap/pose":
+                continue
+            if m.topic not in ids:
+                ch = next(c for c in src.channels.values() if c.topic == m.topic)
+                sch = src.schemas[ch.schema_id]
+                ids[m.topic] = w.register_channel(
+                    m.topic, "cdr", w.register_schema(sch.name, sch.encoding, sch.data))
+            w.add_message(ids[m.topic], m.log_time, m.data, m.publish_time, m.sequence)
+        w.finish()
+    assert quadnn("replay", bag, "--check") == 2
+    line = error_line(capsys)
+    assert str(bag) in line and "topic /mocap/pose" in line and "no messages" in line
+
+
+def test_a_type_that_cannot_be_decoded_names_topic_and_type(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    bag = tmp_path / "foreign.mcap"
+    _write_bag(bag, {"/cmd/wrench": "foo_msgs/msg/Bar"})
+    assert quadnn("metrics", bag) == 2
+    line = error_line(capsys)
+    assert "topic /cmd/wrench" in line and "foo_msgs/msg/Bar" in line
+
+
+def test_bytes_that_do_not_decode_name_the_message(tmp_path: Path,
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    bag = tmp_path / "garbage.mcap"
+    _write_bag(bag, {"/cmd/wrench": "geometry_msgs/msg/WrenchStamped"}, payload=b"\x00\x01")
+    assert quadnn("metrics", bag) == 2
+    line = error_line(capsys)
+    assert "topic /cmd/wrench" in line and "message #0" in line and "does not decode" in line
+
+
+def test_recover_rewrites_a_truncated_bag_that_every_reader_opens(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from rosbags.highlevel import AnyReader
+
+    from msg_bridge.bag import open_bag
+
+    data = GOLDEN["nn"].read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * 0.7)])
+    intact = len(open_bag(cut, tolerant=True))
+    assert 0 < intact < len(open_bag(GOLDEN["nn"]))
+    fixed = tmp_path / "fixed.mcap"
+    assert quadnn("bag", "recover", cut, fixed) == 0
+    assert f"wrote {intact} messages" in capsys.readouterr().out
+    with AnyReader([fixed]) as r:
+        assert sum(1 for _ in r.messages()) == intact
+    assert open_bag(fixed).complete
+    assert quadnn("bag", "info", cut) == 0
+    assert "DAMAGED" in capsys.readouterr().out
+
+
+# -- playback --------------------------------------------------------------------------------
+
+@pytest.mark.ros
+def test_playing_a_bag_with_its_clock_drives_the_controller_node(tmp_path: Path) -> None:
+    """``quadnn replay BAG --topics /mocap/pose --clock`` into a controller started with the
+    bag's own parameters (``use_sim_time``): it flies the recorded poses and commands."""
+    import yaml
+    from ros_helpers_controller import CONTROLLER_EXE, controller_process, random_domain, rig
+
+    from msg_bridge.bag import open_bag
+    from quadnn_ros.replay import recorded_parameters
+    from quadnn_ros.settings import nest
+
+    if not CONTROLLER_EXE.exists():
+        pytest.skip("controller script not installed")
+    values, _ = recorded_parameters(open_bag(GOLDEN["nn"]))
+    params = tmp_path / "from_bag.yaml"
+    params.write_text(yaml.safe_dump({"quadnn_controller": {"ros__parameters": nest(values)}}))
+    domain = random_domain()
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain),
+           "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    with rig(domain) as r, controller_process(params, domain):
+        play = subprocess.run(
+            [sys.executable, "-m", "quadnn_ros.cli", "replay", str(GOLDEN["nn"]), "--topics",
+             "/mocap/pose", "--clock", "--rate", "2", "--wait", "15"],
+            env=env, capture_output=True, text=True, timeout=120)
+        assert play.returncode == 0, play.stderr
+        assert "published 1001 messages" in play.stdout  # 10 s of 100 Hz poses
+        got = [m for _, m in r.wrench.since(0)]
+    # commands on the bag's clock, at 45 Hz of it, near hover thrust once on the curve
+    stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in got]
+    assert len(got) > 300 and stamps[-1] <= 10.0 + 1e-6
+    rate = (len(stamps) - 1) / (stamps[-1] - stamps[0])
+    assert abs(rate - 45.0) <= 1.0
+    assert all(0.0 <= m.wrench.force.z <= 5.452 for m in got)
