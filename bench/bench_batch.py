@@ -1,18 +1,20 @@
 """Throughput of the batched simulator vs the sequential ``simulate()`` (issue 6).
 
-Both fly ``clelia_wind`` (Fig. 3's scenario: ideal sensing, controller and RK4 at 1 kHz, wind,
-n = 1024). Sequential: one run of ``--seq-duration`` s (60) through ``simulate()``. Batched:
-``--batch`` runs (different seeds; with ``--grid`` also the Fig. 3 gain grid h_p, h_v in
-0.5..5) of ``--duration`` s through ``simulate_batch()``. Throughput is simulated seconds per
-wall second (for the batch, the sum over runs of the time actually flown: a diverged run counts
-only up to its end). The two are measured alternately, ``--repeats`` times, in one process
-(the machine is shared); medians are printed with the ratio, also per CPU second of this
-process, which other load on the machine disturbs less. Config resolution is outside the
-timing; building the batch (moments, log allocation) and splitting the logs are inside.
+Flies ``--scenario`` (default ``clelia_mass``: the experimental path, 45 Hz commands with a
+zero-order hold, 100 Hz mocap and finite differences, the 1 kHz flight-board rate loop, RK4 at
+1 kHz, 20 % mass error, n = 512) once through ``simulate()`` and as batches of B runs
+(``--batches``, default 1, 10, 100; runs differ in their seed, with ``--grid`` also in the Fig. 3
+gains h_p, h_v in 0.5..5) through ``simulate_batch()``, every run ``--duration`` s. Throughput
+is simulated seconds per wall second (for a batch, the sum over runs of the time actually
+flown: a diverged run counts only up to its end), also per CPU second of this process, which
+other load on the shared machine disturbs less. The configurations are measured in turn,
+``--repeats`` times, in one process; medians are printed with the ratio to the sequential run,
+and ``/proc/loadavg`` before and after. Config resolution is outside the timing; building the
+batch (moments, log allocation, random draws taken ahead) and splitting the logs are inside.
 
-Run: ``.venv/bin/python bench/bench_batch.py [--batch 400] [--duration 10] [--log-every 1]``.
-A full log costs ~370 B per run and simulated ms (a 60 s run ~22 MB): keep
-``batch x duration / log_every`` within memory.
+Run: ``.venv/bin/python bench/bench_batch.py [--scenario clelia_mass] [--batches 1,10,100]
+[--duration 20] [--repeats 5]``; ``--scenario clelia_wind --batches 400 --duration 10`` is the
+ideal path of Fig. 3. A full log costs ~370 B per run and row (rows at the controller rate).
 """
 
 from __future__ import annotations
@@ -22,24 +24,29 @@ import dataclasses
 import json
 import statistics
 import time
+from pathlib import Path
 
 import numpy as np
 
-from quadnn_core.airframe import Airframe
-from quadnn_core.controllers.registry import make_controller, nn_config
-from quadnn_core.sim import simulate
-from quadnn_core.sim.batch import BatchRun, simulate_batch
+from quadnn_core.sim.batch import BatchRun, check_run, simulate_batch
 from quadnn_core.trajectories import make_trajectory
 from quadnn_ros.config import deep_merge, load_scenario, resolve_run
+from quadnn_ros.sweep import controller_config
 
 
-def setup(batch: int, duration: float, seq_duration: float, grid: bool):  # type: ignore[no-untyped-def]
-    sc = load_scenario("clelia_wind")
-    run = resolve_run(sc)
+def loadavg() -> str:
+    try:
+        return " ".join(Path("/proc/loadavg").read_text().split()[:3])
+    except OSError:
+        return "n/a"
+
+
+def setup(scenario: str, controller: str, batch: int, duration: float, grid: bool
+          ) -> list[BatchRun]:
+    sc = load_scenario(scenario)
+    run = resolve_run(sc, sim_overrides={"duration": duration})
     spec = dict(sc.trajectory)
     traj = make_trajectory(str(spec.pop("type")), spec)
-    seq_sim = dataclasses.replace(run.sim, duration=seq_duration)
-    bat_sim = dataclasses.replace(run.sim, duration=duration)
     gains = np.linspace(0.5, 5.0, 10)
     runs = []
     for b in range(batch):
@@ -48,62 +55,101 @@ def setup(batch: int, duration: float, seq_duration: float, grid: bool):  # type
             cell = b % 100
             params = deep_merge(params, {"network": {"h_p": float(gains[cell // 10]),
                                                      "h_v": float(gains[cell % 10])}})
-        runs.append(BatchRun(run.airframe, nn_config(params), traj, bat_sim, b))
-    return run, traj, seq_sim, runs
+        cfg = controller_config(controller, params, run.controller_source)
+        runs.append(BatchRun(run.airframe, cfg, traj, run.sim, b, name=controller))
+    return runs
+
+
+def sequential(run: BatchRun) -> tuple[float, float]:
+    """(simulated s per wall s, per CPU s) of one ``simulate()`` run."""
+    from quadnn_core.airframe import Airframe
+    from quadnn_core.sim import simulate
+
+    ctrl = run.make_controller()
+    t0, c0 = time.perf_counter(), time.process_time()
+    log = simulate(Airframe(run.airframe), ctrl, run.trajectory, run.sim,
+                   np.random.default_rng(0))
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    flown = len(log.t) * _period(run)
+    return flown / wall, flown / cpu
+
+
+def _period(run: BatchRun) -> float:
+    """The controller period: one log row."""
+    rate = run.sim.control_rate or run.airframe.integrator_rate
+    return 1.0 / rate
+
+
+def batched(runs: list[BatchRun], log_every: int, contiguous: bool
+            ) -> tuple[float, float, int]:
+    """(simulated s per wall s, per CPU s, runs not completed) of one batch."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    logs = simulate_batch(runs, log_every=log_every, contiguous=contiguous)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    flown = sum(len(lg.t) * log_every * _period(runs[0]) for lg in logs)
+    return flown / wall, flown / cpu, sum(lg.status.value != "completed" for lg in logs)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--batch", type=int, default=400, help="runs per batch (B)")
-    ap.add_argument("--duration", type=float, default=10.0, help="s per batched run")
-    ap.add_argument("--seq-duration", type=float, default=60.0, help="s of the sequential run")
+    ap.add_argument("--scenario", default="clelia_mass")
+    ap.add_argument("--controller", default="nn", choices=("nn", "nn_off", "ia"))
+    ap.add_argument("--batches", default="1,10,100", help="comma-separated batch sizes B")
+    ap.add_argument("--duration", type=float, default=20.0, help="s per run (both simulators)")
     ap.add_argument("--log-every", type=int, default=1, help="simulate_batch(log_every=...)")
-    ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--grid", action="store_true", help="Fig. 3 gain grid instead of seeds only")
-    ap.add_argument("--views", action="store_true",
-                    help="simulate_batch(contiguous=False): logs as views, no final copy")
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--grid", action="store_true", help="Fig. 3 gain grid besides the seeds")
+    ap.add_argument("--contiguous", action="store_true",
+                    help="simulate_batch(contiguous=True): copy each log into its own arrays "
+                         "(default: views, as the sweep takes them)")
     ap.add_argument("--json", default=None, help="write the results here")
     args = ap.parse_args()
 
-    run, traj, seq_sim, runs = setup(args.batch, args.duration, args.seq_duration, args.grid)
-    h = 1.0 / run.airframe.integrator_rate
-    seq_tp, bat_tp, seq_cpu, bat_cpu, n_div = [], [], [], [], 0
+    sizes = [int(b) for b in args.batches.split(",")]
+    runs = {B: setup(args.scenario, args.controller, B, args.duration, args.grid)
+            for B in sizes}
+    check_run(runs[sizes[0]][0])
+    seq_run = dataclasses.replace(runs[sizes[0]][0], rng=0)
+    load0 = loadavg()
+    print(f"{args.scenario} / {args.controller}, {args.duration:g} s per run; "
+          f"load average before: {load0}", flush=True)
+    seq_w: list[float] = []
+    seq_c: list[float] = []
+    bat: dict[int, tuple[list[float], list[float]]] = {B: ([], []) for B in sizes}
+    n_div = dict.fromkeys(sizes, 0)
     for rep in range(args.repeats):
-        ctrl = make_controller("nn", run.controller_params)
-        t0, c0 = time.perf_counter(), time.process_time()
-        log = simulate(Airframe(run.airframe), ctrl, traj, seq_sim, np.random.default_rng(rep))
-        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-        seq_tp.append(len(log.t) * h / wall)
-        seq_cpu.append(len(log.t) * h / cpu)
-        del log
-        t0, c0 = time.perf_counter(), time.process_time()
-        logs = simulate_batch(runs, log_every=args.log_every, contiguous=not args.views)
-        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-        flown = sum(len(lg.t) * args.log_every * h for lg in logs)
-        n_div = sum(lg.status.value != "completed" for lg in logs)
-        bat_tp.append(flown / wall)
-        bat_cpu.append(flown / cpu)
-        del logs
-        print(f"repeat {rep}: sequential {seq_tp[-1]:8.1f}   batch {bat_tp[-1]:8.1f} "
-              f"sim-s/wall-s   (per CPU s: {seq_cpu[-1]:.1f}, {bat_cpu[-1]:.1f})", flush=True)
-    s, b = statistics.median(seq_tp), statistics.median(bat_tp)
-    sc, bc = statistics.median(seq_cpu), statistics.median(bat_cpu)
-    out = {
-        "sequential_sim_s_per_wall_s": s, "batch_sim_s_per_wall_s": b, "ratio": b / s,
-        "sequential_sim_s_per_cpu_s": sc, "batch_sim_s_per_cpu_s": bc, "ratio_cpu": bc / sc,
-        "B": args.batch, "batch_duration_s": args.duration, "seq_duration_s": args.seq_duration,
-        "log_every": args.log_every, "grid": args.grid, "views": args.views,
-        "batch_runs_not_completed": n_div, "repeats": args.repeats,
+        w, c = sequential(seq_run)
+        seq_w.append(w)
+        seq_c.append(c)
+        line = [f"repeat {rep}: sequential {w:7.1f}"]
+        for B in sizes:
+            w, c, n_div[B] = batched(runs[B], args.log_every, args.contiguous)
+            bat[B][0].append(w)
+            bat[B][1].append(c)
+            line.append(f"B={B} {w:7.1f}")
+        print("   ".join(line) + "  sim-s/wall-s", flush=True)
+    load1 = loadavg()
+    s, sc = statistics.median(seq_w), statistics.median(seq_c)
+    out: dict[str, object] = {
+        "scenario": args.scenario, "controller": args.controller,
+        "duration_s": args.duration, "repeats": args.repeats, "log_every": args.log_every,
+        "grid": args.grid, "contiguous": args.contiguous,
+        "loadavg_before": load0, "loadavg_after": load1,
+        "sequential_sim_s_per_wall_s": s, "sequential_sim_s_per_cpu_s": sc, "batch": {},
     }
-    print(f"sequential simulate()  : {s:8.1f} simulated s per wall s (one {args.seq_duration:g} s "
-          "run)")
-    print(f"simulate_batch B={args.batch:<5d}: {b:8.1f} simulated s per wall s "
-          f"({args.batch} x {args.duration:g} s, log_every={args.log_every}"
-          f"{', gain grid' if args.grid else ''}{', views' if args.views else ''}; "
-          f"{n_div} not completed)")
-    print(f"ratio                  : {b / s:8.1f} x   (medians of {args.repeats}; per CPU "
-          f"second {bc / sc:.1f} x)")
+    print(f"sequential simulate()  : {s:8.1f} simulated s per wall s "
+          f"({sc:.1f} per CPU s; one run)")
+    for B in sizes:
+        b, bc = statistics.median(bat[B][0]), statistics.median(bat[B][1])
+        out["batch"][str(B)] = {  # type: ignore[index]
+            "sim_s_per_wall_s": b, "sim_s_per_cpu_s": bc, "ratio": b / s,
+            "ratio_cpu": bc / sc, "runs_not_completed": n_div[B]}
+        print(f"simulate_batch B={B:<5d}: {b:8.1f} simulated s per wall s "
+              f"({bc:.1f} per CPU s): {b / s:5.1f} x sequential ({bc / sc:.1f} x per CPU s"
+              f"{f'; {n_div[B]} not completed' if n_div[B] else ''})")
+    print(f"medians of {args.repeats}; load average before {load0}, after {load1} "
+          "(1, 5, 15 min; 2 cores)")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(out, f, indent=2)

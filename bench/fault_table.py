@@ -1,8 +1,9 @@
 """The README's fault table (issue 7): clelia_mass at 45 Hz under injected faults.
 
 Run: ``.venv/bin/python bench/fault_table.py [--seed 0]``. For each fault prints the
-steady-state mean error, the max error after the fault starts, when the failsafe engaged and the
-estimator's rejection counts.
+steady-state mean error and max error (t >= 30 s), the max error after the fault starts (for
+faults with a start time; frame drops run from t = 0, so their steady-state max is the number),
+when the failsafe engaged and the estimator's rejection counts.
 """
 
 from __future__ import annotations
@@ -41,17 +42,18 @@ def main() -> None:
     jobs = [(n, f, c, args.seed) for n, f, c in CASES]
     with ProcessPoolExecutor(2) as ex:
         res = list(ex.map(one, jobs))
-    print("| fault | ss mean err (cm) | max err after fault (cm) | failsafe at (s) | "
-          "failsafe transitions | rejected samples |")
-    print("|---|---|---|---|---|---|")
+    print("| fault | ss mean err (cm) | max err t >= 30 s (cm) | max err after fault (cm) | "
+          "failsafe at (s) | failsafe transitions | rejected samples |")
+    print("|---|---|---|---|---|---|---|")
     for m in res:
         ss = "diverged" if m["ss_mean_err_m"] is None else f"{100 * m['ss_mean_err_m']:.2f}"
+        ss_max = "—" if m["max_err_m"] is None else f"{100 * m['max_err_m']:.2f}"
         mx = m["max_err_after_fault_m"]
         mx_s = "—" if mx is None else f"{100 * mx:.2f}"
         fs = "never" if m["failsafe_at_s"] is None else f"{m['failsafe_at_s']:.3f}"
         tr = "; ".join(f"{t:.3f} s {a}->{b}" for t, a, b, _ in m["failsafe_transitions"]) or "—"
         rej = ", ".join(f"{k} {v}" for k, v in m["rejections"].items() if v) or "0"
-        print(f"| {m['case']} | {ss} | {mx_s} | {fs} | {tr} | {rej} |")
+        print(f"| {m['case']} | {ss} | {ss_max} | {mx_s} | {fs} | {tr} | {rej} |")
 
 
 if __name__ == "__main__":

@@ -1,19 +1,26 @@
 """``quadnn sweep``: Monte Carlo parameter sweeps on the batched simulator (the paper's Fig. 3).
 
 A sweep is the Cartesian product of ``--param`` values (controller gains, or scenario
-parameters prefixed ``sim.`` / ``airframe.``) times ``--seeds`` wind seeds. Every cell is
-resolved and validated first; cells the config validation refuses (:class:`ConfigError`, e.g. a
-Theorem-1 stability condition) are recorded as infeasible with the reason. The feasible runs
-are cut into fixed chunks of ``--batch`` runs; each chunk is one
-:func:`~quadnn_core.sim.batch.simulate_batch` call in a local worker process
-(``--workers``) or on a Dask cluster (``--scheduler tcp://HOST:PORT``).
+parameters prefixed ``sim.`` / ``airframe.``) times ``--seeds`` seeds, for any scenario and
+controller. Every cell is resolved and validated first; cells the config validation refuses
+(:class:`ConfigError`, e.g. a Theorem-1 stability condition) are recorded as infeasible with
+the reason. The feasible runs that the batched simulator covers
+(:func:`~quadnn_core.sim.batch.check_run`) are grouped by the settings a batch must share
+(:func:`~quadnn_core.sim.batch.schedule_key`) and cut into fixed chunks of ``--batch`` runs;
+each chunk is one :func:`~quadnn_core.sim.batch.simulate_batch` call. Every other run (e.g.
+``--controller gnn``, motor lag, faults) is flown by the sequential ``simulate()``
+(:func:`~quadnn_core.sim.batch.simulate_run`), one run per chunk. Chunks run in local worker
+processes (``--workers``) or on a Dask cluster (``--scheduler tcp://HOST:PORT``); the column
+``engine`` says which simulator flew each run (``batch`` | ``sequential``; a batched run whose
+failsafe left NOMINAL is re-flown by ``simulate()`` and says ``sequential``).
 
 Files in ``--out DIR``:
 
 - ``sweep.json``: the sweep's definition. A rerun with the same ``DIR`` must define the same
   sweep (else exit 2); it then skips every run already in ``results.csv``.
 - ``results.csv``: one row per run (cell index, swept parameters, seed, metrics, ``diverged``,
-  ``infeasible``, ``reason``, ``runtime_s`` = the chunk's wall time / its runs). Rows are
+  ``infeasible``, ``reason``, ``runtime_s`` = the batch's wall time / its runs or the
+  sequential run's wall time, ``engine``). Rows are
   appended per finished chunk in one ``write`` with SIGINT blocked, then fsync'ed: an
   interrupted sweep never leaves a partial row (a torn last line from a crash is dropped on
   restart) and a finished run is never lost or recomputed. When the sweep completes the file is
@@ -23,7 +30,8 @@ Files in ``--out DIR``:
   the first two swept parameters; infeasible and diverged cells marked, best cell annotated.
 
 Metrics are those of ``quadnn sim`` (:func:`quadnn_ros.cli.metrics_of`) computed on the log
-thinned by ``--log-every`` (default 10: 100 Hz rows at the 1 kHz integrator). The
+thinned by ``--log-every`` (default: rows at about 100 Hz, i.e. 10 at the 1 kHz controller
+of the ideal path, 1 at the 45 Hz controller of the experimental path). The
 steady-state window starts at the scenario's ``ss_start`` (30 s), or at half the duration for
 runs shorter than that.
 """
@@ -49,16 +57,33 @@ import numpy as np
 import yaml
 
 from quadnn_core.config import ConfigError, flatten
+from quadnn_core.controllers.gnn_config import GNNControllerConfig
 from quadnn_core.controllers.nn_config import NNControllerConfig
-from quadnn_core.controllers.registry import ia_config, nn_config
-from quadnn_core.sim.batch import BatchRun, check_run, simulate_batch
+from quadnn_core.controllers.registry import (
+    CONTROLLERS,
+    GNN_SECTION,
+    IA_SECTION,
+    NODE_KEYS,
+    gnn_config,
+    ia_config,
+    nn_config,
+)
+from quadnn_core.sim.batch import (
+    RERUN_KEY,
+    BatchRun,
+    check_run,
+    schedule_key,
+    simulate_batch,
+    simulate_run,
+)
+from quadnn_core.sim.log import SimLog
 from quadnn_core.trajectories import make_trajectory
 from quadnn_ros.config import deep_merge, load_scenario, resolve_run
 
-SWEEP_CONTROLLERS = ("nn", "nn_off", "ia")
+SWEEP_CONTROLLERS = CONTROLLERS
 METRIC_KEYS = ("ss_mean_err_m", "ss_std_err_m", "ss_mean_err_xy_m", "rmse_m", "max_err_m",
                "mean_err_m", "duration_s", "saturation_time_s", "max_theta_norm", "status")
-TAIL_KEYS = ("diverged", "infeasible", "reason", "runtime_s")
+TAIL_KEYS = ("diverged", "infeasible", "reason", "runtime_s", "engine")
 SPEC_KEYS = ("scenario", "controller", "duration", "seeds", "params", "log_every")
 PRESETS: dict[str, dict[str, Any]] = {
     "fig3": {"params": ["network.h_p=0.5:5:10", "network.h_v=0.5:5:10"], "seeds": 4,
@@ -122,10 +147,31 @@ class Cell:
     values: tuple[Any, ...]
     runs: tuple[BatchRun, ...] = ()  # one per seed, feasible cells only
     reason: str = ""  # non-empty: infeasible
+    engine: str = ""  # feasible cells: "batch" or "sequential"
+    fallback: str = ""  # why the batch refused the cell's runs (engine "sequential")
 
 
-def _resolve_key(key: str, ctrl_keys: set[str], air_keys: set[str], sim_keys: set[str]) -> str:
-    """The full dotted key (``h_p`` -> ``network.h_p`` when unique); ConfigError if unknown."""
+def controller_keys(kind: str, ctrl_keys: set[str]) -> set[str]:
+    """The keys of the controller params block that configure ``kind`` (the rest it ignores).
+
+    ``gnn`` reads its ``gnn`` section and the shared ``model``; ``ia`` the NN law's keys and its
+    ``ia`` section; ``nn`` / ``nn_off`` the NN law's. Node-level keys (``estimator``,
+    ``failsafe``, ``control_rate``, ...) configure the ROS node, not ``simulate()``: its
+    estimator, failsafe and rates are ``sim.`` keys.
+    """
+    def section(k: str) -> str:
+        return k.split(".", 1)[0]
+
+    if kind == "gnn":
+        return {k for k in ctrl_keys if section(k) in (GNN_SECTION, "model")}
+    skip = {GNN_SECTION} if kind == "ia" else {GNN_SECTION, IA_SECTION}
+    return {k for k in ctrl_keys if section(k) not in NODE_KEYS and section(k) not in skip}
+
+
+def _resolve_key(key: str, kind: str, ctrl_keys: set[str], air_keys: set[str],
+                 sim_keys: set[str]) -> str:
+    """The full dotted key for controller ``kind`` (``h_p`` -> ``network.h_p``, ``gains.k_R``
+    -> ``gnn.gains.k_R`` for gnn, when unique); ConfigError if unknown or ignored by ``kind``."""
     if key.startswith("sim."):
         if key[4:] not in sim_keys:
             raise ConfigError(_SRC, key, "unknown sim parameter (known: "
@@ -136,14 +182,23 @@ def _resolve_key(key: str, ctrl_keys: set[str], air_keys: set[str], sim_keys: se
             raise ConfigError(_SRC, key, "unknown airframe parameter (known: "
                               f"{', '.join(sorted(air_keys))})")
         return key
-    if key in ctrl_keys:
-        return key
-    hits = sorted(k for k in ctrl_keys if k.rsplit(".", 1)[-1] == key)
+    scope = controller_keys(kind, ctrl_keys)
+    own = {"gnn": GNN_SECTION, "ia": IA_SECTION}.get(kind)
+    for full in (key, f"{own}.{key}" if own else None):
+        if full in scope:
+            return full
+    hits = sorted(k for k in scope if k.endswith("." + key))
     if len(hits) == 1:
         return hits[0]
-    why = f"ambiguous ({', '.join(hits)})" if hits else "unknown controller parameter"
+    if hits:
+        why = f"ambiguous ({', '.join(hits)})"
+    elif key in ctrl_keys or any(k.endswith("." + key) for k in ctrl_keys):
+        why = f"not a parameter of controller {kind!r} (it would be ignored)"
+    else:
+        why = "unknown controller parameter"
     raise ConfigError(_SRC, key, f"{why}; use a dotted key such as network.h_p, gains.beta, "
-                      "adaptation.K_theta, sim.duration or airframe.wind.enabled")
+                      "adaptation.K_theta, gains.k_R (gnn), sim.duration or "
+                      "airframe.wind.enabled")
 
 
 def _like(base: Any, v: Any) -> Any:
@@ -153,8 +208,11 @@ def _like(base: Any, v: Any) -> Any:
     return v
 
 
-def controller_config(kind: str, params: dict[str, Any], source: str) -> NNControllerConfig:
-    """The batched controller config of ``kind`` (nn | nn_off | ia)."""
+def controller_config(kind: str, params: dict[str, Any], source: str
+                      ) -> NNControllerConfig | GNNControllerConfig:
+    """The controller config of ``kind`` (one of :data:`SWEEP_CONTROLLERS`)."""
+    if kind == "gnn":
+        return gnn_config(params, source=source)
     if kind == "ia":
         return ia_config(params, source=source)
     cfg = nn_config(params, source=source)
@@ -183,8 +241,8 @@ class Plan:
 def make_plan(spec: dict[str, Any]) -> Plan:
     """Resolve every cell of ``spec`` (see :data:`SPEC_KEYS`)."""
     if spec["controller"] not in SWEEP_CONTROLLERS:
-        raise ConfigError(_SRC, "--controller", f"{spec['controller']!r}: the batched sweep "
-                          f"supports {', '.join(SWEEP_CONTROLLERS)}")
+        raise ConfigError(_SRC, "--controller", f"{spec['controller']!r}: expected one of "
+                          f"{', '.join(SWEEP_CONTROLLERS)}")
     if spec["seeds"] < 1:
         raise ConfigError(_SRC, "--seeds", "expected >= 1")
     sc = load_scenario(spec["scenario"])
@@ -193,7 +251,8 @@ def make_plan(spec: dict[str, Any]) -> Plan:
     ctrl_keys = set(flatten(base.controller_params))
     air_keys = set(flatten(dataclasses.asdict(base.airframe)))
     sim_keys = set(flatten(dataclasses.asdict(base.sim)))
-    keys = [_resolve_key(k, ctrl_keys, air_keys, sim_keys) for k, _ in spec["params"]]
+    keys = [_resolve_key(k, spec["controller"], ctrl_keys, air_keys, sim_keys)
+            for k, _ in spec["params"]]
     base_vals = dict(flatten(base.controller_params))
     for prefix, obj in (("airframe", base.airframe), ("sim", base.sim)):
         base_vals.update({f"{prefix}.{k}": v for k, v in flatten(dataclasses.asdict(obj)).items()})
@@ -225,12 +284,10 @@ def make_plan(spec: dict[str, Any]) -> Plan:
         try:
             check_run(runs[0], index)
         except NotImplementedError as exc:
-            raise ConfigError(_SRC, "--scenario/--param", str(exc)) from None
-        cells.append(Cell(index, values, runs))
+            cells.append(Cell(index, values, runs, engine="sequential", fallback=str(exc)))
+            continue
+        cells.append(Cell(index, values, runs, engine="batch"))
     feasible = [c.runs[0] for c in cells if c.runs]
-    rates = {r.airframe.integrator_rate for r in feasible}
-    if len(rates) > 1:
-        raise ConfigError(_SRC, "--param", "every run must share airframe.integrator_rate")
     metrics = dict(sc.metrics)
     ss = float(metrics.get("ss_start", 30.0))
     dur = float(feasible[0].sim.duration) if feasible else float(base.sim.duration)
@@ -241,16 +298,48 @@ def make_plan(spec: dict[str, Any]) -> Plan:
 
 # -- workers -----------------------------------------------------------------------------------
 
-def run_chunk(runs: Sequence[BatchRun], log_every: int,
-              scenario_metrics: dict[str, Any]) -> tuple[list[dict[str, Any]], float]:
-    """Fly ``runs`` in one batch; their metrics and the batch's wall time (in a worker)."""
+def run_chunk(runs: Sequence[BatchRun], log_every: int, scenario_metrics: dict[str, Any],
+              min_batch: int = 1) -> tuple[list[dict[str, Any]], float]:
+    """Fly ``runs``; their metrics (with ``engine``, ``runtime_s``) and the chunk's wall time.
+
+    Runs in a worker. The runs the batch covers go through :func:`simulate_batch` (one call per
+    :func:`schedule_key` with at least ``min_batch`` runs: below about 5 runs a batch is slower
+    than ``simulate()``), the others one by one through :func:`simulate_run`; both logs are
+    thinned by ``log_every`` before the metrics.
+    """
+    t0 = time.perf_counter()
+    out: list[dict[str, Any] | None] = [None] * len(runs)
+    groups: dict[Any, list[int]] = {}
+    for i, run in enumerate(runs):
+        try:
+            check_run(run, i)
+        except NotImplementedError:
+            continue
+        groups.setdefault(schedule_key(run), []).append(i)
+    for idx in groups.values():
+        if len(idx) < min_batch:
+            continue
+        tb = time.perf_counter()
+        logs = simulate_batch([runs[i] for i in idx], log_every=log_every, contiguous=False)
+        each = (time.perf_counter() - tb) / len(idx)
+        for i, log in zip(idx, logs, strict=True):
+            engine = "sequential" if RERUN_KEY in log.meta else "batch"
+            out[i] = _metrics_row(log, scenario_metrics, engine, each)
+    for i, run in enumerate(runs):
+        if out[i] is None:
+            tb = time.perf_counter()
+            log = simulate_run(run, log_every=log_every)
+            out[i] = _metrics_row(log, scenario_metrics, "sequential", time.perf_counter() - tb)
+    return [m for m in out if m is not None], time.perf_counter() - t0
+
+
+def _metrics_row(log: SimLog, scenario_metrics: dict[str, Any], engine: str,
+                 runtime: float) -> dict[str, Any]:
     from quadnn_ros.cli import metrics_of
 
-    t0 = time.perf_counter()
-    logs = simulate_batch(list(runs), log_every=log_every, contiguous=False)
-    out = [{k: m.get(k) for k in (*METRIC_KEYS, "diverged")}
-           for m in (metrics_of(log, scenario_metrics) for log in logs)]
-    return out, time.perf_counter() - t0
+    m = metrics_of(log, scenario_metrics)
+    return {**{k: m.get(k) for k in (*METRIC_KEYS, "diverged")}, "engine": engine,
+            "runtime_s": runtime}
 
 
 # -- the table ---------------------------------------------------------------------------------
@@ -327,14 +416,25 @@ def _spec_of(args: argparse.Namespace) -> dict[str, Any]:
         raise ConfigError(_SRC, "--param", "give at least one --param KEY=LO:HI:N (or --preset)")
     parsed = [parse_param(p) for p in params]
     duration = args.duration if args.duration is not None else preset.get("duration")
+    scenario = args.scenario or preset.get("scenario", "clelia_wind")
+    log_every = args.log_every if args.log_every is not None else default_log_every(scenario)
+    if log_every < 1:
+        raise ConfigError(_SRC, "--log-every", "expected >= 1")
     return {
-        "scenario": args.scenario or preset.get("scenario", "clelia_wind"),
+        "scenario": scenario,
         "controller": args.controller or preset.get("controller", "nn"),
         "duration": None if duration is None else float(duration),
         "seeds": args.seeds if args.seeds is not None else preset.get("seeds", 1),
         "params": [[k, v] for k, v in parsed],
-        "log_every": args.log_every,
+        "log_every": log_every,
     }
+
+
+def default_log_every(scenario: str) -> int:
+    """Thinning that keeps log rows at about 100 Hz: 10 at a 1 kHz controller, 1 at 45 Hz."""
+    run = resolve_run(load_scenario(scenario))
+    rate = run.sim.control_rate or run.airframe.integrator_rate
+    return max(1, round(rate / 100.0))
 
 
 def _check_spec(out: Path, spec: dict[str, Any]) -> None:
@@ -360,15 +460,29 @@ def _check_spec(out: Path, spec: dict[str, Any]) -> None:
 
 def _chunks(plan: Plan, batch: int, workers: int, done: set[tuple[str, ...]]
             ) -> list[list[tuple[Cell, int]]]:
-    """Fixed chunks of the feasible runs (same on every restart), minus the finished runs."""
-    feasible = [(c, s) for c, s in plan.run_ids() if c.runs]
-    size = max(1, min(batch, math.ceil(len(feasible) / max(1, workers))))
+    """Fixed chunks of the feasible runs (same on every restart), minus the finished runs.
+
+    Batched runs are grouped by :func:`schedule_key` and cut into chunks of at most ``batch``
+    (fewer when that spreads them over the workers); each sequential run is a chunk of its own.
+    """
+    groups: dict[Any, list[tuple[Cell, int]]] = {}
+    sequential: list[list[tuple[Cell, int]]] = []
+    for c, s in plan.run_ids():
+        if c.engine == "batch":
+            groups.setdefault(schedule_key(c.runs[s]), []).append((c, s))
+        elif c.engine == "sequential":
+            sequential.append([(c, s)])
+    n_batched = sum(len(g) for g in groups.values())
+    size = max(1, min(batch, math.ceil(n_batched / max(1, workers))))
     out = []
-    for i in range(0, len(feasible), size):
-        todo = [(c, s) for c, s in feasible[i:i + size]
-                if _run_key([fmt(v) for v in c.values], s) not in done]
-        if todo:
-            out.append(todo)
+    for group in groups.values():
+        for i in range(0, len(group), size):
+            todo = [(c, s) for c, s in group[i:i + size]
+                    if _run_key([fmt(v) for v in c.values], s) not in done]
+            if todo:
+                out.append(todo)
+    out += [ch for ch in sequential
+            if _run_key([fmt(v) for v in ch[0][0].values], ch[0][1]) not in done]
     return out
 
 
@@ -396,22 +510,22 @@ class _Best:
         return f"{100 * cand[c]:.2f} cm @ {vals}"
 
 
-def _submit_local(chunks: list[list[tuple[Cell, int]]], plan: Plan, workers: int
-                  ) -> Iterator[tuple[int, Any]]:
+def _submit_local(chunks: list[list[tuple[Cell, int]]], plan: Plan, workers: int,
+                  min_batch: int) -> Iterator[tuple[int, Any]]:
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     ex = ProcessPoolExecutor(max_workers=max(1, workers))
     try:
         futs = {ex.submit(run_chunk, [c.runs[s] for c, s in ch], plan.spec["log_every"],
-                          plan.metrics): i for i, ch in enumerate(chunks)}
+                          plan.metrics, min_batch): i for i, ch in enumerate(chunks)}
         for f in as_completed(futs):
             yield futs[f], f.result()
     finally:
         ex.shutdown(wait=False, cancel_futures=True)
 
 
-def _submit_dask(chunks: list[list[tuple[Cell, int]]], plan: Plan, scheduler: str
-                 ) -> Iterator[tuple[int, Any]]:
+def _submit_dask(chunks: list[list[tuple[Cell, int]]], plan: Plan, scheduler: str,
+                 min_batch: int) -> Iterator[tuple[int, Any]]:
     try:
         from distributed import Client, as_completed
     except ImportError:  # pragma: no cover
@@ -420,8 +534,8 @@ def _submit_dask(chunks: list[list[tuple[Cell, int]]], plan: Plan, scheduler: st
     client = Client(scheduler)  # type: ignore[no-untyped-call]
     try:
         futs = [client.submit(run_chunk, [c.runs[s] for c, s in ch], plan.spec["log_every"],
-                              plan.metrics, key=f"quadnn-sweep-chunk-{i}-{time.time_ns()}",
-                              pure=False)
+                              plan.metrics, min_batch,
+                              key=f"quadnn-sweep-chunk-{i}-{time.time_ns()}", pure=False)
                 for i, ch in enumerate(chunks)]
         index = {f.key: i for i, f in enumerate(futs)}
         for f in as_completed(futs):  # type: ignore[no-untyped-call]
@@ -431,6 +545,8 @@ def _submit_dask(chunks: list[list[tuple[Cell, int]]], plan: Plan, scheduler: st
 
 
 def run_sweep(args: argparse.Namespace) -> int:
+    if args.min_batch < 1:
+        raise ConfigError(_SRC, "--min-batch", "expected >= 1")
     spec = _spec_of(args)
     plan = make_plan(spec)
     out = Path(args.out)
@@ -460,6 +576,7 @@ def _sweep(args: argparse.Namespace, spec: dict[str, Any], plan: Plan, out: Path
     _check_spec(out, spec)
     cols = columns(plan.keys)
     csv_path = out / "results.csv"
+    _add_engine_column(csv_path, cols)
     existing = read_results(csv_path, cols)
     if not existing and (not csv_path.exists() or csv_path.stat().st_size == 0):
         append_rows(csv_path, _csv_text([], cols, header=True))
@@ -486,15 +603,14 @@ def _sweep(args: argparse.Namespace, spec: dict[str, Any], plan: Plan, out: Path
     bar = tqdm(total=total, initial=n_done, unit="run", desc="sweep", dynamic_ncols=True,
                file=sys.stderr, disable=args.quiet)
     bar.set_postfix_str(f"best {best.text(plan)}")
-    jobs = (_submit_dask(chunks, plan, args.scheduler) if args.scheduler
-            else _submit_local(chunks, plan, args.workers))
+    jobs = (_submit_dask(chunks, plan, args.scheduler, args.min_batch) if args.scheduler
+            else _submit_local(chunks, plan, args.workers, args.min_batch))
     try:
-        for i, (metrics, wall) in jobs:
+        for i, (metrics, _wall) in jobs:
             rows = []
             for (cell, seed), m in zip(chunks[i], metrics, strict=True):
                 row = {"cell": cell.index, **dict(zip(plan.keys, cell.values, strict=True)),
-                       "seed": seed, **m, "infeasible": False, "reason": "",
-                       "runtime_s": wall / len(metrics)}
+                       "seed": seed, **m, "infeasible": False, "reason": ""}
                 rows.append(row)
                 best.add(cell.index, {k: _cell_text(v) for k, v in row.items()})
             append_rows(csv_path, _csv_text(rows, cols, header=False))
@@ -516,9 +632,39 @@ def _sweep(args: argparse.Namespace, spec: dict[str, Any], plan: Plan, out: Path
     best_txt = plot_heatmap(rows_now, plan, png)
     n_inf = sum(r["infeasible"] == "true" for r in rows_now)
     n_div = sum(r["diverged"] == "true" for r in rows_now)
-    print(f"quadnn sweep: {len(rows_now)} runs ({n_inf} infeasible, {n_div} diverged), "
-          f"{len(chunks)} batches in {wall:.1f} s wall; best {best_txt}; wrote {csv_path}, {png}")
+    n_seq = sum(r["engine"] == "sequential" for r in rows_now)
+    print(f"quadnn sweep: {len(rows_now)} runs ({n_inf} infeasible, {n_div} diverged, "
+          f"{n_seq} on the sequential simulate()), {len(chunks)} batches in {wall:.1f} s wall; "
+          f"best {best_txt}; wrote {csv_path}, {png}")
+    fallback = next((c.fallback for c in plan.cells if c.fallback), "")
+    if fallback:
+        print(f"quadnn sweep: sequential because {fallback}")
+    elif n_seq:
+        print("quadnn sweep: sequential because a chunk had fewer than --min-batch batchable "
+              "runs (or a failsafe left NOMINAL)")
     return 0
+
+
+def _add_engine_column(csv_path: Path, cols: Sequence[str]) -> None:
+    """Give a ``results.csv`` written before the ``engine`` column existed (all batched) one.
+
+    The file is rewritten atomically, so an older sweep directory resumes as it did.
+    """
+    if not csv_path.exists() or cols[-1] != "engine":
+        return
+    with open(csv_path, newline="") as f:
+        header = f.readline().rstrip("\n").split(",")
+    if header != list(cols[:-1]):
+        return
+    rows = read_results(csv_path, cols[:-1])
+    for r in rows:
+        r["engine"] = "" if r["infeasible"] == "true" else "batch"
+    tmp = csv_path.with_suffix(".csv.tmp")
+    with open(tmp, "wb") as f:
+        f.write(_csv_text(rows, cols, header=True))
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, csv_path)
 
 
 def finalize(csv_path: Path, plan: Plan) -> list[dict[str, str]]:
@@ -621,12 +767,14 @@ def plot_heatmap(rows: Sequence[dict[str, str]], plan: Plan, path: Path) -> str:
 def add_sweep_parser(sub: Any) -> None:
     """Register ``quadnn sweep`` on the ``quadnn`` subparsers."""
     s = sub.add_parser("sweep", help="Monte Carlo parameter sweep on the batched simulator "
-                       "(Fig. 3); resumable, local processes or Dask",
+                       "(Fig. 3; sequential simulate() for what it does not cover); "
+                       "resumable, local processes or Dask",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     s.add_argument("--param", action="append", default=[], metavar="KEY=LO:HI:N|KEY=v1,v2",
                    help="swept parameter (repeatable): a dotted controller key (network.h_p, "
-                        "gains.beta, adaptation.K_theta; a unique leaf like h_p also works) or "
-                        "sim./airframe. scenario keys (airframe.wind.enabled=true,false)")
+                        "gains.beta, adaptation.K_theta; gains.k_R for gnn; a unique leaf like "
+                        "h_p also works) or sim./airframe. scenario keys "
+                        "(airframe.wind.enabled=true,false)")
     s.add_argument("--seeds", type=int, default=None, help="seeds 0..K-1 per cell (1)")
     s.add_argument("--scenario", default=None, help="scenario name or YAML (clelia_wind)")
     s.add_argument("--controller", default=None, choices=SWEEP_CONTROLLERS, help="(nn)")
@@ -637,8 +785,12 @@ def add_sweep_parser(sub: Any) -> None:
                    help="run the batches on this Dask distributed scheduler")
     s.add_argument("--batch", type=int, default=100,
                    help="max runs per simulate_batch call (memory ~370 B x runs x rows)")
-    s.add_argument("--log-every", type=int, default=10,
-                   help="keep every k-th log row for the metrics (10)")
+    s.add_argument("--min-batch", type=int, default=5,
+                   help="a chunk with fewer batchable runs flies them with the sequential "
+                        "simulate(), which is faster below about 5 runs (5)")
+    s.add_argument("--log-every", type=int, default=None,
+                   help="keep every k-th log row for the metrics (default: rows at about "
+                        "100 Hz: 10 at a 1 kHz controller, 1 at 45 Hz)")
     s.add_argument("--out", required=True, help="output directory (resumes if it exists)")
     s.add_argument("--preset", choices=sorted(PRESETS), default=None,
                    help="fig3: network.h_p, network.h_v = 0.5:5:10, 4 seeds, 60 s, "

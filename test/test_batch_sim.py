@@ -1,8 +1,11 @@
-"""simulate_batch() equals simulate() run for run (issue 6, item 1)."""
+"""simulate_batch() equals simulate() run for run (issue 6, item 1): on the paper's ideal
+simulation path and on the experimental path (45 Hz commands, 100 Hz mocap and finite
+differences, flight-board rate loop, mass error)."""
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Mapping
 from typing import Any
 
@@ -10,13 +13,14 @@ import numpy as np
 import pytest
 
 from quadnn_core.airframe import Airframe, AirframeParams
-from quadnn_core.config import from_mapping
+from quadnn_core.config import ConfigError, from_mapping
 from quadnn_core.controllers.nn_adaptive import NNAdaptiveController
-from quadnn_core.controllers.registry import make_controller
+from quadnn_core.controllers.registry import gnn_config, make_controller
+from quadnn_core.faults import FaultSchedule
 from quadnn_core.sim import ExitStatus, SimConfig, SimLog, simulate
-from quadnn_core.sim.batch import BatchRun, simulate_batch
-from quadnn_core.trajectories import Clelia, Figure8, Hover, Trajectory
-from quadnn_ros.config import deep_merge, load_scenario, resolve_run
+from quadnn_core.sim.batch import RERUN_KEY, BatchRun, simulate_batch, simulate_run
+from quadnn_core.trajectories import Clelia, DescendClimb, Figure8, Hover, Trajectory
+from quadnn_ros.config import RunConfig, deep_merge, load_scenario, resolve_run
 
 TOL = 1e-9
 # The logged states of the issue; every other array of the SimLog is compared too.
@@ -24,7 +28,13 @@ STATES = ("p", "v", "R", "Omega", "T", "tau", "d_hat")
 ARRAYS = tuple(f.name for f in dataclasses.fields(SimLog)
                if f.name not in ("status", "message", "controller", "meta"))
 
-BASE = resolve_run(load_scenario("clelia_wind"))  # Fig. 3's scenario: ideal, 1 kHz, wind
+
+
+@functools.cache
+def scenario(name: str) -> RunConfig:
+    """``clelia_wind``: Fig. 3's ideal path (1 kHz controller, true state, wind).
+    ``clelia_mass``: the experimental path (45 Hz, mocap, board, 20 % mass error)."""
+    return resolve_run(load_scenario(name))
 
 
 @dataclasses.dataclass
@@ -38,18 +48,24 @@ class Case:
     traj: Trajectory = dataclasses.field(default_factory=Clelia)
     seed: int = 0
     as_generator: bool = False
+    base: str = "clelia_wind"
+    mocap: Mapping[str, Any] = dataclasses.field(default_factory=dict)
 
     def airframe(self) -> AirframeParams:
+        base = scenario(self.base).airframe
         if not self.air:
-            return BASE.airframe
-        return from_mapping(AirframeParams,
-                            deep_merge(dataclasses.asdict(BASE.airframe), self.air))
+            return base
+        return from_mapping(AirframeParams, deep_merge(dataclasses.asdict(base), self.air))
 
     def sim_config(self) -> SimConfig:
-        return dataclasses.replace(BASE.sim, **self.sim)
+        sim = scenario(self.base).sim
+        if self.mocap:
+            sim = dataclasses.replace(sim, mocap=dataclasses.replace(sim.mocap, **self.mocap))
+        return dataclasses.replace(sim, **self.sim)
 
     def controller(self) -> NNAdaptiveController:
-        ctl = make_controller(self.kind, deep_merge(BASE.controller_params, self.ctrl))
+        params = deep_merge(scenario(self.base).controller_params, self.ctrl)
+        ctl = make_controller(self.kind, params)
         assert isinstance(ctl, NNAdaptiveController)
         return ctl
 
@@ -68,7 +84,7 @@ def assert_same(seq: SimLog, bat: SimLog, label: str) -> None:
     assert bat.status is seq.status, label
     assert bat.message == seq.message, label
     assert bat.controller == seq.controller, label
-    assert bat.meta == seq.meta, label
+    assert {k: v for k, v in bat.meta.items() if k != RERUN_KEY} == seq.meta, label
     assert len(bat.t) == len(seq.t), label
     assert set(STATES) <= set(ARRAYS)
     for name in ARRAYS:
@@ -86,6 +102,8 @@ def run_and_compare(cases: list[Case]) -> list[SimLog]:
     assert len(logs) == len(cases)
     for i, (c, bat) in enumerate(zip(cases, logs, strict=True)):
         assert_same(c.sequential(), bat, f"case {i} ({c.kind}, seed {c.seed})")
+        if RERUN_KEY not in bat.meta:  # flown by the batch: NOMINAL throughout
+            assert not bat.mode.any()
     return logs
 
 
@@ -150,14 +168,21 @@ def test_varied_batch_equals_sequential_runs_over_3_s() -> None:
     assert sum(s is ExitStatus.COMPLETED for s in status) == len(cases) - 2
 
 
-def test_log_every_keeps_every_kth_row() -> None:
-    c = Case(sim={"duration": 0.5}, seed=3)
-    seq = c.sequential()
-    (bat,) = simulate_batch([c.batch_run()], log_every=7)
-    assert len(bat.t) == len(seq.t[::7])
-    for name in ARRAYS:
-        a, b = getattr(seq, name)[::7], getattr(bat, name)
-        assert float(np.max(np.abs(a.astype(float) - b.astype(float)))) <= TOL, name
+@pytest.mark.parametrize("cases", [
+    [Case(sim={"duration": 0.5}, seed=3)],
+    # the experimental path, one run re-flown by simulate() (its failsafe leaves NOMINAL)
+    [Case(base="clelia_mass", sim={"duration": 2.0}, seed=3),
+     Case(base="clelia_mass", sim={"duration": 2.0}, mocap={"dropout_prob": 0.75}, seed=45)],
+], ids=["ideal", "experimental"])
+def test_log_every_keeps_every_kth_row(cases: list[Case]) -> None:
+    logs = simulate_batch([c.batch_run() for c in cases], log_every=7)
+    for c, bat in zip(cases, logs, strict=True):
+        seq = c.sequential()
+        assert len(bat.t) == len(seq.t[::7])
+        for name in ARRAYS:
+            a, b = getattr(seq, name)[::7], getattr(bat, name)
+            assert float(np.max(np.abs(a.astype(float) - b.astype(float)))) <= TOL, name
+    assert RERUN_KEY in logs[-1].meta or len(cases) == 1
 
 
 def test_logs_as_views_hold_the_same_values() -> None:
@@ -183,23 +208,130 @@ def test_empty_batch() -> None:
     assert simulate_batch([]) == []
 
 
-@pytest.mark.parametrize(("air", "sim", "field"), [
-    ({}, {"sensing": "mocap"}, "sim.sensing"),
-    ({}, {"control_rate": 45.0}, "sim.control_rate"),
-    ({"board": {"enabled": True}}, {}, "airframe.board.enabled"),
-    ({"rotors": {"time_constant": 0.02}}, {}, "airframe.rotors.time_constant"),
-    ({"wind": {"sample_time": 0.0015}}, {}, "airframe.wind.sample_time"),
+# -- the experimental path (params/scenarios/clelia_mass.yaml, fan_hover, ground_effect) ---------
+
+FAN = {"wind": {"enabled": True, "gain": [0.0, 0.0, 0.0], "fan_mean": [5.8, 0.0, 0.0],
+                "fan_gain": [30.0, 15.0, 8.0], "fan_on": 1.0, "fan_off": 2.5}}
+
+
+def test_mixed_batch_on_the_experimental_path_equals_sequential_runs() -> None:
+    """45 Hz commands (zero-order hold), 100 Hz mocap with noise, finite differences, the
+    1 kHz flight-board rate loop and the controller's own (wrong) mass: seeds, gains, mass
+    errors, n, nn / nn_off / ia, and the fan and ground-effect scenarios in one batch."""
+    sim = {"duration": 3.0}
+    cases = [
+        Case("nn", sim=sim, seed=0),  # clelia_mass as shipped (controller mass 0.1976 kg)
+        Case("nn", ctrl={"gains": {"beta": 0.3}, "network": {"h_p": 1.5, "h_v": 1.0}},
+             sim=sim, seed=1),
+        Case("nn", ctrl={"model": {"mass": 0.247}, "network": {"n": 1024}}, sim=sim, seed=2),
+        Case("ia", sim=sim, seed=3),
+        Case("ia", ctrl={"model": {"mass": 0.27}, "ia": {"k_I": 5.0}}, sim=sim, seed=4),
+        Case("nn_off", sim=sim, seed=5),
+        # fan_hover: hover in the fan's gusting wind (here from t = 1 s to 2.5 s)
+        Case("nn", air=FAN, traj=Hover(position=(0.0, 0.0, -1.0)), seed=6,
+             sim={"initial_position": (0.0, 0.0, -1.0), "duration": 3.0}),
+        # ground_effect: 10 cm above the floor, in the ground effect
+        Case("nn", air={"ground": {"enabled": True}}, seed=7,
+             traj=DescendClimb(h_high=0.1, h_low=0.05, t_hold0=1.0, t_down=1.0),
+             sim={"initial_position": (0.0, 0.0, -0.1), "duration": 3.0}),
+    ]
+    for c in cases:
+        c.base = "clelia_mass"
+    logs = run_and_compare(cases)
+    assert all(lg.status is ExitStatus.COMPLETED and len(lg.t) == 135 for lg in logs)
+    assert all(lg.meta["estimator_rejections"]["gap"] == 0 for lg in logs)
+    assert float(np.max(np.abs(logs[0].p - logs[1].p))) > 1e-3  # the runs really differ
+    assert float(np.abs(logs[6].d_true[:, 0]).max()) > 1.0  # the fan blew
+
+
+def test_mocap_faults_timing_and_the_failsafe_on_the_batch_equal_sequential_runs() -> None:
+    """Dropouts, outliers, latency, jitter, generators, durations off the tick grid; a run
+    whose failsafe leaves NOMINAL (three in four frames lost) is re-flown by simulate()."""
+    mocaps: list[dict[str, float]] = [
+        {"dropout_prob": 0.3}, {"outlier_prob": 0.05, "outlier_magnitude": 0.5},
+        {"latency": 0.06}, {"jitter": 0.003},  # 0.06 s: more frames queued than at first
+        {"latency": 0.02, "jitter": 0.01, "dropout_prob": 0.2, "position_noise": 0.001},
+        {"dropout_prob": 0.75}, {},
+    ]
+    cases = [Case(base="clelia_mass", mocap=m, seed=40 + i, as_generator=i % 2 == 1,
+                  sim={"duration": 3.0 - 0.173 * i}) for i, m in enumerate(mocaps)]
+    logs = run_and_compare(cases)
+    rejected = [lg.meta["estimator_rejections"] for lg in logs]
+    assert rejected[1]["outlier_position"] > 0 and rejected[3]["out_of_order"] > 0
+    assert [RERUN_KEY in lg.meta for lg in logs] == [False] * 5 + [True, False]
+    assert "failsafe" in str(logs[5].meta[RERUN_KEY]) and logs[5].mode.any()
+
+
+@pytest.mark.parametrize(("air", "sim"), [
+    ({"board": {"enabled": True}}, {"control_rate": 100.0}),  # ideal state, 100 Hz, board
+    ({}, {"sensing": "mocap"}),  # mocap poses, controller every integrator step
+], ids=["ideal-100Hz-board", "mocap-1kHz"])
+def test_other_schedules_equal_sequential_runs(air: dict[str, Any], sim: dict[str, Any]
+                                               ) -> None:
+    cases = [Case(kind, air=air, sim={**sim, "duration": 1.5}, seed=60 + i,
+                  ctrl={"gains": {"damping": "onboard"}} if air else {})
+             for i, kind in enumerate(("nn", "ia"))]
+    run_and_compare(cases)
+
+
+def test_absurd_inputs_saturate_the_adaptation_as_in_simulate() -> None:
+    """A 1e31 m/s start: the adaptive laws saturate e at ABSURD (NaN -> -ABSURD) as the scalar
+    law does, and the run ends NONFINITE at the same row with the same numbers."""
+    c = Case(sim={"initial_velocity": (1e31, 0.0, 0.0), "divergence_error": 1e300,
+                  "duration": 0.5}, seed=1)
+    with np.errstate(all="ignore"):
+        seq = c.sequential()
+        (bat,) = simulate_batch([c.batch_run()])
+    assert seq.status is bat.status is ExitStatus.NONFINITE and bat.message == seq.message
+    for name in ARRAYS:
+        a, b = getattr(seq, name), getattr(bat, name)
+        np.testing.assert_array_equal(np.isnan(b), np.isnan(a), err_msg=name)
+        ok = np.isfinite(a)
+        np.testing.assert_allclose(b[ok], a[ok], rtol=1e-9, atol=TOL, err_msg=name)
+
+
+def test_simulate_run_flies_any_configuration_with_simulate() -> None:
+    gnn = dataclasses.replace(Case(base="clelia_mass").batch_run(),
+                              controller=gnn_config(scenario("clelia_mass").controller_params),
+                              sim=dataclasses.replace(scenario("clelia_mass").sim, duration=0.5))
+    log = simulate_run(gnn, log_every=3)
+    assert log.controller == "gnn" and log.status is ExitStatus.COMPLETED
+    assert len(log.t) == 8 and log.t[1] == pytest.approx(3 / 45.0)
+
+
+# -- refusals ------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize(("change", "field"), [
+    ({"rotors": {"time_constant": 0.02}}, "airframe.rotors.time_constant"),
+    ({"wind": {"sample_time": 0.0015}}, "airframe.wind.sample_time"),
+    ("faults", "faults"),
+    ("gnn", "controller"),
 ])
-def test_unsupported_configurations_are_refused_by_name(
-    air: dict[str, Any], sim: dict[str, Any], field: str
-) -> None:
-    run = Case(air=air, sim=sim).batch_run()
+def test_unsupported_configurations_are_refused_by_name(change: Any, field: str) -> None:
+    run = Case(air=change if isinstance(change, dict) else {}).batch_run()
+    if change == "faults":
+        run = dataclasses.replace(run, faults=FaultSchedule.parse(["drops:0.5"]))
+    elif change == "gnn":
+        run = dataclasses.replace(run, controller=gnn_config(scenario("clelia_wind")
+                                                             .controller_params))
     with pytest.raises(NotImplementedError, match=field.replace(".", r"\.")):
         simulate_batch([run])
 
 
-def test_runs_of_one_batch_share_the_integrator_rate() -> None:
+@pytest.mark.parametrize(("air", "sim", "field"), [
+    ({"integrator_rate": 500.0}, {}, "airframe.integrator_rate"),
+    ({}, {"control_rate": 45.0}, "sim.control_rate"),
+    ({}, {"sensing": "mocap"}, "sim.sensing"),
+    ({"board": {"enabled": True}}, {}, "airframe.board.enabled"),
+])
+def test_runs_of_one_batch_share_their_event_times(air: dict[str, Any], sim: dict[str, Any],
+                                                   field: str) -> None:
     a = Case().batch_run()
-    b = Case(air={"integrator_rate": 500.0}).batch_run()
-    with pytest.raises(NotImplementedError, match=r"airframe\.integrator_rate"):
+    b = Case(air=air, sim=sim).batch_run()
+    with pytest.raises(NotImplementedError, match=field.replace(".", r"\.")):
         simulate_batch([a, b])
+
+
+def test_a_controller_faster_than_the_integrator_is_refused_as_by_simulate() -> None:
+    with pytest.raises(ConfigError, match=r"sim\.control_rate"):
+        simulate_batch([Case(sim={"control_rate": 2000.0}).batch_run()])

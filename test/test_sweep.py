@@ -20,7 +20,8 @@ ROOT = Path(__file__).resolve().parents[1]
 # 2 x 2 cells x 2 seeds x 3 s; beta = 3.0 violates beta^2 < lambda_min(K_p) = 3.8
 GRID = ["--param", "network.h_p=1.0,2.5", "--param", "gains.beta=0.5,3.0", "--seeds", "2",
         "--duration", "3", "--scenario", "clelia_wind", "--controller", "nn"]
-FAST = ["--batch", "1", "--workers", "1", "--quiet"]  # one run per batch: many appends
+# one run per batch (many appends), batched all the same
+FAST = ["--batch", "1", "--min-batch", "1", "--workers", "1", "--quiet"]
 
 
 def read(path: Path) -> list[dict[str, str]]:
@@ -151,3 +152,115 @@ def test_diverged_runs_flagged(tmp_path: Path) -> None:
         ("0.5", "true", "false"), ("10.0", "false", "false")]
     assert rows[0]["ss_mean_err_m"] == "" and rows[0]["status"] != "completed"
     assert (tmp_path / "heatmap.png").exists()
+
+
+# -- runs the batch does not cover: sequential simulate() in the same workers ---------------------
+
+GNN = ["--scenario", "clelia_mass", "--controller", "gnn", "--param", "gains.k_R=0.3,0.7",
+       "--seeds", "1", "--duration", "2"]
+
+
+def _sequential_metrics(scenario: str, controller: str, seed: int, duration: float,
+                        ctrl: dict[str, object] | None = None,
+                        air: dict[str, object] | None = None, log_every: int = 1
+                        ) -> dict[str, object]:
+    """The metrics of one run flown directly by simulate(), as ``quadnn sim`` flies it, on the
+    log thinned as the sweep thins it."""
+    import dataclasses
+
+    import numpy as np
+
+    from quadnn_core.airframe import Airframe
+    from quadnn_core.controllers.registry import make_controller
+    from quadnn_core.trajectories import make_trajectory
+    from quadnn_ros.cli import metrics_of
+    from quadnn_ros.config import deep_merge, load_scenario, resolve_run
+
+    sc = load_scenario(scenario)
+    sc = dataclasses.replace(sc, airframe=deep_merge(sc.airframe, air or {}))
+    run = resolve_run(sc, sim_overrides={"duration": duration})
+    spec = dict(sc.trajectory)
+    traj = make_trajectory(str(spec.pop("type")), spec)
+    ctl = make_controller(controller, deep_merge(run.controller_params, ctrl or {}))
+    from quadnn_core.sim import simulate
+    from quadnn_core.sim.batch import thin_log
+
+    log = simulate(Airframe(run.airframe), ctl, traj, run.sim, np.random.default_rng(seed))
+    return metrics_of(thin_log(log, log_every), {"ss_start": duration / 2})
+
+
+def test_a_controller_the_batch_refuses_runs_sequentially_and_resumes(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # given a gnn sweep on the experimental path (the batch flies the NN family only)
+    assert main(["sweep", *GNN, *FAST, "--out", str(tmp_path)]) == 0
+    assert "sequential because" in capsys.readouterr().out
+    rows = read(tmp_path / "results.csv")
+    # then every run was flown by simulate(), under the gnn section's key
+    assert [(r["gnn.gains.k_R"], r["engine"], r["status"]) for r in rows] == [
+        ("0.3", "sequential", "completed"), ("0.7", "sequential", "completed")]
+    want = _sequential_metrics("clelia_mass", "gnn", 0, 2.0, {"gnn.gains.k_R": 0.3})
+    assert float(rows[0]["ss_mean_err_m"]) == pytest.approx(want["ss_mean_err_m"], rel=1e-12)
+    assert float(rows[0]["max_err_m"]) == pytest.approx(want["max_err_m"], rel=1e-12)
+    # when the sweep was cut short after the first run, the rerun flies only the missing one
+    path = tmp_path / "results.csv"
+    lines = path.read_bytes().splitlines(keepends=True)
+    path.write_bytes(b"".join(lines[:-1]))
+    assert main(["sweep", *GNN, *FAST, "--out", str(tmp_path)]) == 0
+    assert "1 batches" in capsys.readouterr().out
+    again = read(path)
+    assert again[0] == rows[0]
+    same_table(again, rows)
+
+
+def test_batched_and_sequential_runs_share_one_table(tmp_path: Path) -> None:
+    # motor lag is outside the batch: one cell batched, one sequential, same metrics either way
+    assert main(["sweep", "--param", "airframe.rotors.time_constant=0.0,0.005", "--duration",
+                 "1", "--scenario", "clelia_wind", *FAST, "--out", str(tmp_path)]) == 0
+    rows = read(tmp_path / "results.csv")
+    assert [(r["airframe.rotors.time_constant"], r["engine"]) for r in rows] == [
+        ("0.0", "batch"), ("0.005", "sequential")]
+    for r in rows:
+        # log_every = 10 on the 1 kHz path: the sweep's metrics use every 10th row
+        want = _sequential_metrics("clelia_wind", "nn", 0, 1.0, air={
+            "rotors": {"time_constant": float(r["airframe.rotors.time_constant"])}},
+            log_every=10)
+        for key in ("ss_mean_err_m", "max_err_m", "saturation_time_s"):
+            assert float(r[key]) == pytest.approx(want[key], rel=1e-9, abs=1e-12), key
+        assert r["status"] == "completed"
+
+
+def test_a_chunk_below_min_batch_flies_sequentially(tmp_path: Path) -> None:
+    # two runs in chunks of one: a batch of one is slower than simulate(), which flies them
+    assert main(["sweep", "--param", "network.h_p=1.0,2.0", "--duration", "0.2", "--batch", "1",
+                 "--workers", "1", "--quiet", "--out", str(tmp_path)]) == 0
+    assert [r["engine"] for r in read(tmp_path / "results.csv")] == ["sequential"] * 2
+
+
+def test_a_results_table_without_engine_column_is_upgraded_on_resume(
+        reference: Path, tmp_path: Path) -> None:
+    import shutil
+
+    old = tmp_path / "old"
+    shutil.copytree(reference, old)
+    rows = read(old / "results.csv")
+    cols = [c for c in rows[0] if c != "engine"]
+    with open(old / "results.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=cols, lineterminator="\n", extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+    assert main(["sweep", *GRID, *FAST, "--out", str(old)]) == 0
+    assert read(old / "results.csv") == rows
+
+
+@pytest.mark.parametrize(("controller", "param", "why"), [
+    ("nn", "gnn.gains.k_R=0.3,0.5", "not a parameter of controller 'nn'"),
+    ("gnn", "network.h_p=1.0,2.0", "not a parameter of controller 'gnn'"),
+    ("nn", "estimator.max_dt=0.1,0.2", "not a parameter of controller 'nn'"),
+    ("gnn", "gamma_W=0.1,0.2", "ambiguous"),
+])
+def test_a_key_the_controller_ignores_is_refused(
+        controller: str, param: str, why: str, tmp_path: Path,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["sweep", "--controller", controller, "--param", param, *FAST,
+                 "--out", str(tmp_path)]) == 2
+    assert why in capsys.readouterr().err

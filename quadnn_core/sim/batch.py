@@ -1,18 +1,33 @@
 """Batched closed loop: B runs of :func:`~quadnn_core.sim.simulate` advanced together.
 
 :func:`simulate_batch` flies B independent runs (own airframe, gains, network, adaptation,
-trajectory, duration, initial state, divergence threshold and random stream) in one process,
-one vectorised step for all of them per integrator step, and returns for every run the
-:class:`~quadnn_core.sim.log.SimLog` that ``simulate()`` returns for it, equal to rounding
-(``test/test_batch_sim.py`` holds the two within 1e-9 in every logged state).
+controller model, trajectory, duration, initial state, divergence threshold, mocap noise and
+faults, estimator limits and random stream) in one process, one vectorised step for all of
+them per integrator step, and returns for every run the :class:`~quadnn_core.sim.log.SimLog`
+that ``simulate()`` returns for it, equal to rounding (``test/test_batch_sim.py`` holds the two
+within 1e-9 in every logged array; they agree to ~1e-13 over 60 s).
 
-Scope: the paper's simulation path (the Fig. 3 sweep, ``clelia_wind``): ideal sensing, the
-controller every integrator step (``control_rate = 0``), no flight board, no motor lag, no
-injected faults (``simulate(faults=...)``; a constant rotor ``efficiency`` is fine), the NN
-adaptive controller of :mod:`quadnn_core.controllers.nn_adaptive` (``nn``, ``nn_off`` and the
-constant-neuron ``ia`` variant, mixed freely in one batch, any ``n``, ``sigma``, ``h``). All
-runs of a batch share ``integrator_rate``. Anything else raises :class:`NotImplementedError`
-naming the field; use ``simulate()`` for it.
+Scope: both paths of the paper, with the NN adaptive controller of
+:mod:`quadnn_core.controllers.nn_adaptive` (``nn``, ``nn_off`` and the constant-neuron ``ia``
+variant, mixed freely in one batch, any ``n``, ``sigma``, ``h``):
+
+- the simulation path (Fig. 3, ``clelia_wind``): true state to the controller at every
+  integrator step;
+- the experimental path (``clelia_mass``, ``fan_hover``, ``ground_effect``): commands at
+  ``sim.control_rate`` (45 Hz) held between updates, mocap poses (:mod:`quadnn_core.sensing`:
+  frames at ``mocap.rate``, noise, latency, jitter, dropouts, outliers) queued until they
+  arrive and differenced by the estimator (:mod:`quadnn_core.estimation`, every rejection code),
+  the flight board's rate loop (``airframe.board``, sampled at ``board.rate``), the
+  controller's own model (mass and inertia errors), the stale-pose failsafe.
+
+The failsafe's HOLD and DISARMED modes are not batched: a run whose newest accepted pose grows
+older than ``failsafe.stale_timeout`` (or ``disarm_timeout``) leaves the batch there and is
+flown from the start by ``simulate()`` (:func:`simulate_run`); its log is that log, marked
+``meta[RERUN_KEY]``. Refused with :class:`NotImplementedError` naming the field
+(:func:`check_run`; use :func:`simulate_run`): other controllers (``gnn``), injected faults
+(``simulate(faults=...)``; a constant rotor ``efficiency`` is fine), motor lag, wind samples off
+the integrator grid. All runs of a batch share the settings of :func:`schedule_key` (integrator,
+controller, mocap and board rates, sensing), which fix the common event times.
 
 How
 ---
@@ -38,20 +53,37 @@ How
   coefficients keep their history) whenever that bound would exceed :data:`TRUNCATION_TOL`.
   Typical flight needs ``N ~ 22`` (``|L| <= 1.5`` on ``clelia_wind``). The IA variant is the
   same machinery with ``E = 1, L = 0, mu = (1, 0, ...)``, i.e. ``W = [1]``.
+- **Events.** The clock of :class:`~quadnn_core.sim.session.VehicleSession` (integrator grid,
+  mocap frame times, board ticks, controller ticks; the same float arithmetic) is shared by the
+  batch, so every run integrates from event to event over the same steps as its sequential
+  run. Each step allocates the held command plus the board torque to the rotors, then RK4.
+  A run whose duration falls before the next tick only counts the steps ``simulate()`` takes
+  before its end (``saturated`` / ``T_applied`` of its last row).
+- **Mocap and estimator** (:mod:`quadnn_core.sim.batch_sensing`): every frame is measured for
+  all runs at once; frames wait in a per-run queue (a ring over the common frame numbers)
+  until they arrive and are handed over in capture order, as the sequential deque pops them;
+  the finite differences, gates and resets run on rows with masks.
 - **Randomness.** Each run's generator spawns ``(wind, sensor)`` exactly like
   :class:`~quadnn_core.sim.session.VehicleSession`; the wind noise is drawn from the wind child
   in blocks (``Generator.standard_normal`` fills sequentially, so a block of k x 3 equals k
-  draws of 3) and consumed at the same wind-sample boundaries as the airframe.
+  draws of 3) and consumed at the same wind-sample boundaries as the airframe. The sensor's
+  ``random(2)`` + ``standard_normal(11)`` per frame do not depend on the flight and are taken
+  ahead with the same calls in the same order, so each run consumes its stream as
+  ``MocapSensor.measure`` does.
 - **Ending runs.** A run that completes, diverges or goes non-finite is finalised with the
   status and message ``simulate()`` gives it and removed from the arrays; the others go on.
   (Where the scalar code raises ``OverflowError`` on an absurd state, the batch reports
   ``NONFINITE`` instead.)
-- **Logs.** One ``(rows, B, width)`` array per field, a contiguous row written per step, split
-  into contiguous per-run arrays at the end. Memory is that of B ``simulate()`` logs (~370 B
-  per run and row: 22 MB for 60 s at 1 kHz); ``log_every`` thins the rows.
+- **Logs.** One ``(rows, B, width)`` array per field, a contiguous row written per controller
+  tick, split into contiguous per-run arrays at the end. Memory is that of B ``simulate()``
+  logs (~370 B per run and row: 22 MB for 60 s at 1 kHz, 1 MB at 45 Hz); ``log_every`` thins
+  the rows.
 
-Floating point differs from the scalar code in summation order (BLAS dots, the series) and
-libm vs numpy ``exp``/``tanh``; the logged states agree to ~1e-13 over 60 s.
+Floating point differs from the scalar code in summation order (BLAS dots, the series), libm
+vs numpy ``exp``/``tanh``/``sin``, and ``sqrt`` of sums where the scalar estimator uses
+``math.hypot`` / ``np.linalg.norm``; the logged states agree to ~1e-13 over 60 s on both paths.
+Speed: per step the batch pays numpy's per-call overhead (~300 array operations), so it only
+beats ``simulate()`` from about 5 runs up (``bench/bench_batch.py``).
 """
 
 from __future__ import annotations
@@ -66,15 +98,30 @@ import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import NDArray
 
+from quadnn_core.airframe import Airframe
 from quadnn_core.airframe.model import _ORTHO_NEWTON_MAX
 from quadnn_core.airframe.params import AirframeParams
 from quadnn_core.airframe.wind import noise_std
-from quadnn_core.controllers.nn_adaptive import NNAdaptiveController
+from quadnn_core.config import ConfigError
+from quadnn_core.controllers.base import Controller
+from quadnn_core.controllers.geometric_nn import GeometricNNController
+from quadnn_core.controllers.gnn_config import GNNControllerConfig
+from quadnn_core.controllers.nn_adaptive import ABSURD, NNAdaptiveController
 from quadnn_core.controllers.nn_config import NNControllerConfig
 from quadnn_core.faults import FaultSchedule
+from quadnn_core.sensing import MocapSensor
+from quadnn_core.sim.batch_sensing import (
+    EstimatorRows,
+    FrameQueue,
+    SensingParams,
+    SensorDraws,
+    estimator_update,
+    measure,
+    rot_to_quat_rows,
+)
 from quadnn_core.sim.log import ExitStatus, SimLog
 from quadnn_core.sim.session import TIME_TOL
-from quadnn_core.sim.simulate import SimConfig
+from quadnn_core.sim.simulate import SimConfig, simulate
 from quadnn_core.so3 import orthonormalize
 from quadnn_core.trajectories import Trajectory
 
@@ -82,52 +129,96 @@ FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 IntArray = NDArray[np.intp]
 
+#: ``SimLog.meta`` key of a run the batch handed back to ``simulate()`` (the value says why).
+RERUN_KEY = "batch_rerun"
 #: Bound on how far truncating the network's series may move any activation ``W_i`` (<= 1).
 TRUNCATION_TOL = 1e-17
 _LOG_TOL = math.log(TRUNCATION_TOL)
 _N_START = 16  # initial number of series terms
 _N_STEP = 4  # terms added at a time
 _WIND_BLOCK = 512  # wind samples drawn per refill
+_FRAME_BLOCK = 256  # mocap frames of draws taken ahead per refill
 _LOG_CHUNK = 16  # runs per transposing copy when the logs are assembled
 # SimLog fields buffered per row, with their width (``saturated`` and ``t`` are kept apart).
 _FIELDS = (("p", 3), ("v", 3), ("R", 9), ("Omega", 3), ("p_d", 3), ("v_d", 3), ("a_d", 3),
            ("T", 1), ("tau", 3), ("T_applied", 1), ("d_hat", 3), ("d_true", 3), ("z_p", 3),
            ("theta_norms", 3), ("psi_norm", 1))
+#: Every per-row array of a SimLog.
+_LOG_ARRAYS = ("t", "p", "v", "R", "Omega", "p_d", "v_d", "a_d", "T", "tau", "T_applied",
+               "saturated", "d_hat", "d_true", "z_p", "theta_norms", "psi_norm", "mode")
 
 
 @dataclass(frozen=True)
 class BatchRun:
-    """One run of a batch: what ``simulate()`` takes, with the controller given by its config.
+    """One run: what ``simulate()`` takes, with the controller given by its config.
 
     Attributes
     ----------
     airframe : the true vehicle.
-    controller : NN controller config (``adaptation.enabled = False`` is ``nn_off``,
+    controller : controller config. The batch flies the NN family
+        (:class:`NNControllerConfig`: ``adaptation.enabled = False`` is ``nn_off``,
         ``network.kind = "constant"`` the IA variant, see
-        :func:`~quadnn_core.controllers.registry.ia_config`).
+        :func:`~quadnn_core.controllers.registry.ia_config`); a
+        :class:`GNNControllerConfig` (``gnn``) only runs through :func:`simulate_run`.
     trajectory : reference.
-    sim : run settings (``duration``, ``initial_position/velocity``, ``divergence_error``).
+    sim : run settings (rates, sensing, initial state, duration, divergence threshold).
     rng : a seed (``numpy.random.default_rng(seed)``, as ``quadnn run`` does) or a Generator
         (its children are spawned exactly as ``simulate()`` spawns them).
     name : controller name written to ``SimLog.controller``; ``None`` gives the registry's
-        (``ia`` for the constant neuron, else ``nn`` / ``nn_off``).
+        (``ia`` for the constant neuron, else ``nn`` / ``nn_off``; ``gnn``).
+    faults : injected faults (``simulate(faults=...)``); only :func:`simulate_run` flies them.
     """
 
     airframe: AirframeParams
-    controller: NNControllerConfig
+    controller: NNControllerConfig | GNNControllerConfig
     trajectory: Trajectory
     sim: SimConfig
     rng: np.random.Generator | int = 0
     name: str | None = None
+    faults: FaultSchedule | None = None
 
     @property
     def controller_name(self) -> str:
         """The name the log records."""
         if self.name is not None:
             return self.name
+        if isinstance(self.controller, GNNControllerConfig):
+            return "gnn"
         if self.controller.network.kind == "constant":
             return "ia"
         return "nn" if self.controller.adaptation.enabled else "nn_off"
+
+    def make_controller(self) -> Controller:
+        """A fresh controller of this run, as the registry builds it (``simulate()``'s input)."""
+        if isinstance(self.controller, GNNControllerConfig):
+            return GeometricNNController(self.controller)
+        ctl = NNAdaptiveController(self.controller)
+        ctl.name = self.controller_name
+        return ctl
+
+
+def simulate_run(run: BatchRun, *, log_every: int = 1) -> SimLog:
+    """Fly ``run`` with the sequential :func:`~quadnn_core.sim.simulate` (any configuration).
+
+    The reference the batch is held to; also the fallback for the runs :func:`check_run`
+    refuses. ``log_every`` thins the log as :func:`simulate_batch` does.
+    """
+    rng = run.rng if isinstance(run.rng, np.random.Generator) else np.random.default_rng(run.rng)
+    log = simulate(Airframe(run.airframe), run.make_controller(), run.trajectory, run.sim, rng,
+                   faults=run.faults)
+    return thin_log(log, log_every)
+
+
+def thin_log(log: SimLog, k: int) -> SimLog:
+    """``log`` with every ``k``-th row kept (rows 0, k, 2k, ...; contiguous arrays)."""
+    if k < 1:
+        raise ValueError(f"log_every must be >= 1, got {k}")
+    if k == 1:
+        return log
+    out = dataclasses.replace(log, meta=dict(log.meta))
+    for name in _LOG_ARRAYS:
+        setattr(out, name, np.ascontiguousarray(getattr(log, name)[::k]))
+    return out
 
 
 def _unsupported(i: int, key: str, value: object, why: str) -> NotImplementedError:
@@ -142,14 +233,10 @@ def check_run(run: BatchRun, i: int = 0) -> None:
     if not isinstance(run.controller, NNControllerConfig):
         raise _unsupported(i, "controller", type(run.controller).__name__,
                            "only the NN controller family (nn, nn_off, ia) is batched")
-    s, af = run.sim, run.airframe
-    if s.sensing != "ideal":
-        raise _unsupported(i, "sim.sensing", s.sensing, "only ideal sensing is batched")
-    if s.control_rate != 0.0:
-        raise _unsupported(i, "sim.control_rate", s.control_rate,
-                           "the controller must run every integrator step (0)")
-    if af.board.enabled:
-        raise _unsupported(i, "airframe.board.enabled", True, "no flight-board loop")
+    if run.faults is not None and run.faults.faults:
+        raise _unsupported(i, "faults", [f.kind for f in run.faults.faults],
+                           "injected faults are not batched")
+    af = run.airframe
     if af.rotors.time_constant > 0.0:
         raise _unsupported(i, "airframe.rotors.time_constant", af.rotors.time_constant,
                            "no motor lag")
@@ -158,6 +245,25 @@ def check_run(run: BatchRun, i: int = 0) -> None:
         if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-6:
             raise _unsupported(i, "airframe.wind.sample_time", af.wind.sample_time,
                                "wind samples must start on integrator steps")
+
+
+def _nn(run: BatchRun) -> NNControllerConfig:
+    """The run's NN config (:func:`check_run` has refused the others)."""
+    assert isinstance(run.controller, NNControllerConfig)
+    return run.controller
+
+
+def schedule_key(run: BatchRun) -> tuple[tuple[str, object], ...]:
+    """The settings every run of one batch must share: they fix the common event times
+    (integrator grid, controller ticks, mocap frames, flight-board ticks)."""
+    s, af = run.sim, run.airframe
+    mocap = s.sensing == "mocap"
+    return (("airframe.integrator_rate", af.integrator_rate),
+            ("sim.control_rate", s.control_rate),
+            ("sim.sensing", s.sensing),
+            ("sim.mocap.rate", s.mocap.rate if mocap else None),
+            ("airframe.board.enabled", af.board.enabled),
+            ("airframe.board.rate", af.board.rate if af.board.enabled else None))
 
 
 # -- per-run arrays (batch on the last axis) ---------------------------------------------------
@@ -185,6 +291,8 @@ class _Params:
     cB: FloatArray
     cb: FloatArray
     cAB_a2: FloatArray
+    Mb0: FloatArray  # (2, B) (-cA, -cb): b = Mb0 h1 + Mb1 h2 in the aero force
+    Mb1: FloatArray  # (2, B) (cb, -cB)
     air: FloatArray  # 1.0 when the wind enters the rotor airspeed, else 0.0
     drag: FloatArray  # (3, B), zero without wind
     signed: BoolArray
@@ -201,6 +309,9 @@ class _Params:
     c1: FloatArray  # allocation 0.25 / a
     c3: FloatArray  # allocation 0.25 / k_m
     eff: FloatArray  # (4, B) rotor efficiency (a motor fault), applied after clipping
+    neg_bD: FloatArray  # (3, B) minus the flight-board rate damping (zero without a board)
+    b_lim: FloatArray  # board gyro rate limit
+    neg_b_lim: FloatArray
     # wind
     w_on: BoolArray
     Ts: FloatArray
@@ -247,6 +358,8 @@ class _Params:
     # run settings
     duration: FloatArray
     div: FloatArray
+    fs_stale: FloatArray  # failsafe timeouts: a pose older than either leaves NOMINAL
+    fs_disarm: FloatArray
 
 
 @dataclass
@@ -263,12 +376,18 @@ class _State:
     t_next_w: FloatArray  # (B,) next wind-sample time
     w_cnt: IntArray  # (B,) samples used from the wind block
     orig: IntArray  # (B,) index of the run in the caller's sequence
+    cT: FloatArray  # (B,) held command: thrust
+    ctau: FloatArray  # (3, B) held command: torque
+    tb: FloatArray  # (3, B) flight-board torque, held between board ticks
+    sat: BoolArray  # (B,) a rotor clipped since the command was set (VehicleSession.saturated)
+    T_app: FloatArray  # (B,) collective rotor thrust of the last step (StepInfo.T)
 
 
 def _build_params(runs: Sequence[BatchRun], h: float) -> _Params:
+    """Constants of ``runs``; ``h`` is the controller period (the adaptive laws' Euler step)."""
     cols: dict[str, list[Any]] = {f.name: [] for f in dataclasses.fields(_Params)}
     for run in runs:
-        af, cfg = run.airframe, run.controller
+        af, cfg = run.airframe, _nn(run)
         ctl = NNAdaptiveController(cfg)  # for its constants (J, M) exactly as simulate() has them
         add = {k: v.append for k, v in cols.items()}
         m = af.mass
@@ -287,6 +406,8 @@ def _build_params(runs: Sequence[BatchRun], h: float) -> _Params:
         add["cB"](cB)
         add["cb"](cb)
         add["cAB_a2"]((cA + cB) * a * a)
+        add["Mb0"]((-cA, -cb))
+        add["Mb1"]((cb, -cB))
         wi = af.wind
         won = wi.enabled
         add["air"](1.0 if won and wi.in_rotor_airspeed else 0.0)
@@ -307,6 +428,10 @@ def _build_params(runs: Sequence[BatchRun], h: float) -> _Params:
         add["c1"](0.25 / a)
         add["c3"](0.25 / af.rotors.yaw_moment_coeff)
         add["eff"](af.rotors.efficiency)
+        bd = af.board
+        add["neg_bD"](tuple(-x for x in bd.rate_damping) if bd.enabled else (0.0, 0.0, 0.0))
+        add["b_lim"](bd.rate_limit)
+        add["neg_b_lim"](-bd.rate_limit)
         add["w_on"](won)
         add["Ts"](wi.sample_time)
         add["w_std"](noise_std(wi))
@@ -363,6 +488,8 @@ def _build_params(runs: Sequence[BatchRun], h: float) -> _Params:
         add["psi_lim"](ac.psi_B + ac.psi_eps1)
         add["duration"](run.sim.duration)
         add["div"](run.sim.divergence_error)
+        add["fs_stale"](run.sim.failsafe.stale_timeout)
+        add["fs_disarm"](run.sim.failsafe.disarm_timeout)
     arrays: dict[str, Any] = {}
     for name, vals in cols.items():
         arr = np.array(vals)
@@ -375,8 +502,8 @@ def _moments(runs: Sequence[BatchRun], K: int) -> FloatArray:
     mu = np.zeros((K, len(runs)))
     by_n: dict[int, list[int]] = {}
     for b, run in enumerate(runs):
-        if run.controller.network.kind == "rbf":
-            by_n.setdefault(run.controller.network.n, []).append(b)
+        if _nn(run).network.kind == "rbf":
+            by_n.setdefault(_nn(run).network.n, []).append(b)
         else:
             mu[0, b] = 1.0
     for n, cols in by_n.items():
@@ -384,7 +511,7 @@ def _moments(runs: Sequence[BatchRun], K: int) -> FloatArray:
         X = delta[:, None] ** np.arange(K)[None, :]  # (n, K)
         g2 = np.empty((delta.size, len(cols)))
         for j, b in enumerate(cols):
-            cfg = runs[b].controller.network
+            cfg = _nn(runs[b]).network
             c = cfg.centre_direction()
             inv_s2 = 1.0 / (cfg.sigma * cfg.sigma)
             a = -(delta**2) * float(c @ c) * inv_s2  # CollinearRBF._a
@@ -411,10 +538,8 @@ class _Rotor:
     """Terms of the derivative that only depend on the (held, clipped) rotor thrusts."""
 
     T: FloatArray
-    tau: FloatArray  # (3, B)
-    tau3: FloatArray
-    Sx: FloatArray
-    Sy: FloatArray
+    negT: FloatArray  # -T
+    tau: FloatArray  # (3, B); tau[0:2] = (-Sy, Sx), Sx = sum_i T_i x_i, Sy = sum_i T_i y_i
     qa: FloatArray  # cb Sx - cA Sy
     qb: FloatArray  # cB Sx + cb Sy
 
@@ -428,8 +553,9 @@ def _rotor_terms(P: _Params, Tc: FloatArray) -> _Rotor:
     tau3 = P.k_m * ((T1 + T3) - (T2 + T4))
     Sx = tau2
     Sy = -tau1
-    return _Rotor(s12 + s34, np.stack([tau1, tau2, tau3]), tau3, Sx, Sy,
-                  P.cb * Sx - P.cA * Sy, P.cB * Sx + P.cb * Sy)
+    T = s12 + s34
+    return _Rotor(T, -T, np.stack([tau1, tau2, tau3]), P.cb * Sx - P.cA * Sy,
+                  P.cB * Sx + P.cb * Sy)
 
 
 @dataclass(frozen=True)
@@ -464,19 +590,17 @@ def _rhs(P: _Params, F: _Flags, y: FloatArray, rt: _Rotor, uw: FloatArray) -> Fl
     R = y[6:15].reshape(3, 3, -1)
     w3 = y[17]
     T = rt.T
-    f = (-T) * R[:, 2]  # -T R e3 (fz gets + m g below)
+    f = rt.negT * R[:, 2]  # -T R e3 (fz gets + m g below)
     f[2] += P.mg
-    tau3 = rt.tau3
     if F.aero:
         d = y[3:6] - P.air * y[18:21] if F.air else y[3:6]
         u12 = R[0, 0:2] * d[0] + R[1, 0:2] * d[1] + R[2, 0:2] * d[2]
         u1, u2 = u12[0], u12[1]
-        h1 = T * u1 - w3 * rt.Sy
-        h2 = T * u2 + w3 * rt.Sx
-        b1 = P.cb * h2 - P.cA * h1
-        b2 = -(P.cb * h1 + P.cB * h2)
-        f += R[:, 0] * b1 + R[:, 1] * b2
-        tau3 = tau3 - (u1 * rt.qa + u2 * rt.qb + w3 * P.cAB_a2 * T)
+        # h1 = T u1 - w3 Sy, h2 = T u2 + w3 Sx;  b1 = cb h2 - cA h1, b2 = -(cb h1 + cB h2)
+        # (as (2, B) rows: the same roundings, x - y being x + (-y) exactly)
+        hh = T * u12 + w3 * rt.tau[0:2]
+        b = P.Mb0 * hh[0] + P.Mb1 * hh[1]
+        f += R[:, 0] * b[0] + R[:, 1] * b[1]
     if F.wind:
         vw = y[18:21]
         if F.signed_all:
@@ -503,12 +627,13 @@ def _rhs(P: _Params, F: _Flags, y: FloatArray, rt: _Rotor, uw: FloatArray) -> Fl
     # eq. (4b) dR/dt = R S(Omega): r_i1 w3 - r_i2 w2, r_i2 w1 - r_i0 w3, r_i0 w2 - r_i1 w1
     np.subtract(y[_DR_A] * y[_DR_WA], y[_DR_B] * y[_DR_WB], out=out[6:15])
     # eq. (5b): ((j2 - j3) w2 w3 + tau1) / j1, ...
+    acc = P.jd * y[_DW_A] * y[_DW_B]
     if F.aero:
-        tau = rt.tau.copy()
-        tau[2] = tau3
+        acc[0:2] += rt.tau[0:2]
+        acc[2] += rt.tau[2] - (u1 * rt.qa + u2 * rt.qb + w3 * P.cAB_a2 * T)
     else:
-        tau = rt.tau
-    np.multiply(P.jd * y[_DW_A] * y[_DW_B] + tau, P.ij, out=out[15:18])
+        acc += rt.tau
+    np.multiply(acc, P.ij, out=out[15:18])
     return out
 
 
@@ -535,13 +660,34 @@ def _post(P: _Params, y: FloatArray) -> None:
 
 # -- the batch ---------------------------------------------------------------------------------
 
+def _allocate(P: _Params, T: FloatArray, tau: FloatArray, eff: bool
+              ) -> tuple[FloatArray, BoolArray, _Rotor]:
+    """``RotorAllocation.allocate_scalar`` (+ efficiency) of the wrench; rotor terms."""
+    base = 0.25 * T
+    rr = P.c1 * tau[0]
+    pq = P.c1 * tau[1]
+    yv = P.c3 * tau[2]
+    br = base - rr
+    bq = base + rr
+    raw = np.empty((4, br.size))
+    raw[0] = (br + pq) + yv
+    raw[1] = (br - pq) - yv
+    raw[2] = (bq - pq) + yv
+    raw[3] = (bq + pq) - yv
+    sat: BoolArray = np.any((raw < 0.0) | (raw > P.thrust_max), axis=0)
+    Tc: FloatArray = np.minimum(np.maximum(raw, 0.0), P.thrust_max)
+    if eff:  # some rotor below full efficiency
+        Tc = Tc * P.eff
+    return Tc, sat, _rotor_terms(P, Tc)
+
+
 def simulate_batch(runs: Sequence[BatchRun], *, log_every: int = 1,
                    contiguous: bool = True) -> list[SimLog]:
     """Fly every run of ``runs``; return their logs in order (see the module docstring).
 
     Parameters
     ----------
-    runs : the runs; they must share ``airframe.integrator_rate`` and stay on the batched path
+    runs : the runs; they must share :func:`schedule_key` and stay on the batched path
         (:func:`check_run`). Everything else may differ between runs.
     log_every : keep every k-th row of the log (row ``i`` of the result is row
         ``i * log_every`` of ``simulate()``'s). 1 (default) keeps them all; a larger value cuts
@@ -553,7 +699,9 @@ def simulate_batch(runs: Sequence[BatchRun], *, log_every: int = 1,
 
     Returns
     -------
-    One :class:`SimLog` per run, equal to ``simulate()``'s to rounding (rows, status, message).
+    One :class:`SimLog` per run, equal to ``simulate()``'s to rounding (rows, status, message,
+    ``meta``). A run whose failsafe leaves NOMINAL is flown again by ``simulate()``
+    (:func:`simulate_run`); its log is that one, with ``meta[RERUN_KEY]`` saying why.
     """
     if log_every < 1:
         raise ValueError(f"log_every must be >= 1, got {log_every}")
@@ -561,24 +709,53 @@ def simulate_batch(runs: Sequence[BatchRun], *, log_every: int = 1,
         return []
     for i, run in enumerate(runs):
         check_run(run, i)
-    rate = runs[0].airframe.integrator_rate
+    key0 = schedule_key(runs[0])
     for i, run in enumerate(runs):
-        if run.airframe.integrator_rate != rate:
-            raise _unsupported(i, "airframe.integrator_rate", run.airframe.integrator_rate,
-                               f"all runs of a batch must share it (run 0: {rate})")
-    h = 1.0 / rate
+        for (name, v0), (_, v) in zip(key0, schedule_key(run), strict=True):
+            if v != v0:
+                raise _unsupported(i, name, v, f"all runs of a batch must share it (run 0: {v0})")
+    r0 = runs[0]
+    h = 1.0 / r0.airframe.integrator_rate
+    if r0.sim.control_rate != 0.0 and 1.0 / r0.sim.control_rate < h * (1.0 - 1e-9):
+        raise ConfigError("", "sim.control_rate",  # as simulate() refuses it
+                          f"{r0.sim.control_rate} Hz is faster than the integrator "
+                          f"({r0.airframe.integrator_rate} Hz)")
     with np.errstate(all="ignore"):
-        return _Batch(runs, h, log_every, contiguous).run()
+        batch = _Batch(runs, h, log_every, contiguous)
+        logs = batch.run()
+    for b, why in batch.rerun.items():  # outside the batch's scope: simulate() from the start
+        log = simulate_run(dataclasses.replace(runs[b], rng=batch.rerun_rng[b]),
+                           log_every=log_every)
+        log.meta[RERUN_KEY] = why
+        logs[b] = log
+    return logs
 
 
 class _Batch:
+    """The runs' arrays, the common clock of :class:`VehicleSession`, and the loop."""
+
     def __init__(self, runs: Sequence[BatchRun], h: float, log_every: int,
                  contiguous: bool = True) -> None:
         self.h = h
         self.log_every = log_every
         self.contiguous = contiguous
         nb = len(runs)
-        P = _build_params(runs, h)
+        r0 = runs[0]
+        cr = r0.sim.control_rate
+        self.ctrl_period = h if cr == 0.0 else 1.0 / cr
+        # the session's clock (VehicleSession), the same for every run of the batch
+        self.t = 0.0  # session time
+        self.t_air = 0.0  # the airframe's own clock (AirframeState.t)
+        self.k_int = 0
+        board = r0.airframe.board
+        self.board_on = board.enabled
+        self.board_period = 1.0 / board.rate if board.enabled else math.inf
+        self.k_board = 0
+        self.mocap = r0.sim.sensing == "mocap"
+        self.sensor = MocapSensor(r0.sim.mocap)  # frame times only (the rate is shared)
+        self.next_frame = self.sensor.next_frame_time(0.0) if self.mocap else math.inf
+        self.frame_no = 0  # frames captured so far
+        P = _build_params(runs, self.ctrl_period)
         self.P = P
         self.F = _Flags(
             aero=bool((P.cA != 0.0).any() or (P.cB != 0.0).any() or (P.cb != 0.0).any()),
@@ -613,28 +790,42 @@ class _Batch:
             y=y, C=np.zeros((self.N, 3, nb)), mu=mu, xx=np.zeros((3, nb)),
             psi=np.zeros((3, nb)), wd=np.zeros((3, nb)), uw=np.zeros((3, nb)),
             t_next_w=np.zeros(nb), w_cnt=np.zeros(nb, dtype=np.intp),
-            orig=np.arange(nb, dtype=np.intp),
+            orig=np.arange(nb, dtype=np.intp), cT=np.zeros(nb), ctau=np.zeros((3, nb)),
+            tb=np.zeros((3, nb)), sat=np.zeros(nb, dtype=bool), T_app=np.zeros(nb),
         )
         # randomness: VehicleSession spawns (wind, sensor) from the run's generator
         self.wind_rng: list[np.random.Generator] = []
+        sensor_rng: list[np.random.Generator] = []
+        self.rerun_rng: list[np.random.Generator | int] = []
         for run in runs:
             rng = run.rng if isinstance(run.rng, np.random.Generator) \
                 else np.random.default_rng(run.rng)
-            wind_rng, _sensor_rng = rng.spawn(2)
+            self.rerun_rng.append(run.rng if not isinstance(run.rng, np.random.Generator)
+                                  else _unspawned_copy(run.rng))
+            wind_rng, s_rng = rng.spawn(2)
             self.wind_rng.append(wind_rng)
+            sensor_rng.append(s_rng)
         need = [math.ceil(r.sim.duration / r.airframe.wind.sample_time) + 2 for r in runs]
         self.w_block = max(1, min(_WIND_BLOCK, max(need)))
         self.w_tab = np.zeros((nb, self.w_block, 3))
         for b in range(nb):
             if P.w_on[b]:
                 self._refill(b)
-        # references: one sample per distinct trajectory and step
+        # mocap frames, queue and estimator (batch_sensing)
+        if self.mocap:
+            self.SP = SensingParams.build([r.sim.mocap for r in runs],
+                                          [r.sim.estimator for r in runs])
+            frames = max(math.ceil(r.sim.duration * r0.sim.mocap.rate) + 2 for r in runs)
+            self.draws = SensorDraws(sensor_rng, min(_FRAME_BLOCK, frames))
+            self.Q = FrameQueue.empty(8, nb)
+            self.E = EstimatorRows.empty(nb)
+        # references: one sample per distinct trajectory and tick
         self.trajs: list[Trajectory] = []
         self.traj_of = np.zeros(nb, dtype=np.intp)
         index: dict[Any, int] = {}
         for b, run in enumerate(runs):
             tr = run.trajectory
-            key: Any = tr  # frozen dataclasses: equal values share one sample per step
+            key: Any = tr  # frozen dataclasses: equal values share one sample per tick
             try:
                 hash(tr)
             except TypeError:
@@ -643,9 +834,10 @@ class _Batch:
                 index[key] = len(self.trajs)
                 self.trajs.append(tr)
             self.traj_of[b] = index[key]
-        # logs: one (rows, B, width) array per field, written a row per step (contiguous) and
-        # split into per-run logs at the end (all runs share the time grid from t = 0)
-        n_rows = max((math.ceil(r.sim.duration / h) + 2) // log_every + 2 for r in runs)
+        # logs: one (rows, B, width) array per field, written a row per tick (contiguous) and
+        # split into per-run logs at the end (all runs share the tick times from t = 0)
+        n_rows = max((math.ceil(r.sim.duration / self.ctrl_period) + 2) // log_every + 2
+                     for r in runs)
         self.big = {name: np.zeros((n_rows, nb, k)) if k > 1 else np.zeros((n_rows, nb))
                     for name, k in _FIELDS}
         self.big_sat = np.zeros((n_rows, nb), dtype=bool)
@@ -655,7 +847,13 @@ class _Batch:
         self.rows = np.zeros(nb, dtype=np.intp)  # rows of each run (original index)
         self.status = [ExitStatus.COMPLETED] * nb
         self.message = [""] * nb
+        self.meta: list[dict[str, object]] = [{} for _ in range(nb)]
         self.names = [r.controller_name for r in runs]
+        self.rerun: dict[int, str] = {}  # original index -> why simulate() flies it instead
+        # caches of the held command's rotor terms and of the next step's first RK4 stage
+        self.alloc: tuple[FloatArray, BoolArray, _Rotor] | None = None
+        self.k1: FloatArray | None = None
+        self.live: FloatArray | None = None  # end times of the runs completing at this tick
         self._bounds()
         self._hankel()
 
@@ -700,7 +898,7 @@ class _Batch:
             self.L_ok = self._l_threshold(n)
             self._hankel()
 
-    def _compact(self, keep: IntArray, extra: list[FloatArray]) -> list[FloatArray]:
+    def _compact(self, keep: IntArray) -> None:
         """Drop the batch columns not in ``keep``."""
         self.P = _take(self.P, keep)
         self.S = _take(self.S, keep)
@@ -708,9 +906,16 @@ class _Batch:
         self.w_tab = self.w_tab[keep]
         self.wind_rng = [self.wind_rng[int(b)] for b in keep]
         self.traj_of = self.traj_of[keep]
+        if self.mocap:
+            self.SP = _take(self.SP, keep)
+            self.Q = _take(self.Q, keep)
+            self.E = _take(self.E, keep)
+            self.draws.keep(keep)
         self.cols = self.S.orig
+        self.alloc = self.k1 = None
+        if self.live is not None:
+            self.live = self.live[keep]
         self._hankel()
-        return [a[..., keep] for a in extra]
 
     def _finish(self, cols: IntArray, status: ExitStatus, messages: list[str]) -> None:
         """End the runs in batch columns ``cols`` with the rows written so far."""
@@ -718,6 +923,9 @@ class _Batch:
             o = int(self.S.orig[j])
             self.status[o], self.message[o] = status, msg
             self.rows[o] = self.row
+            if self.mocap:  # as simulate() reports the mocap path
+                self.meta[o]["estimator_rejections"] = self.E.counts_of(j)
+                self.meta[o]["failsafe_transitions"] = []
 
     def _logs(self, contiguous: bool) -> list[SimLog]:
         """Split the (rows, B, ...) arrays into one SimLog per run, field by field."""
@@ -744,6 +952,7 @@ class _Batch:
             for name, arr in cols[b].items():
                 setattr(lg, name, arr)
             lg.status, lg.message, lg.controller = self.status[b], self.message[b], self.names[b]
+            lg.meta.update(self.meta[b])
             lg.meta["first_fault_s"] = FaultSchedule().first_time()  # as simulate(): no faults
             logs.append(lg)
         return logs
@@ -759,213 +968,324 @@ class _Batch:
         yaw = np.array([s.yaw for s in samples])[self.traj_of]
         return p, v, a, yaw
 
-    # -- the loop -----------------------------------------------------------------------------
+    # -- the loop (simulate()) ----------------------------------------------------------------
     def run(self) -> list[SimLog]:
-        h = self.h
         k = 0
-        t_air = 0.0  # the airframe's own clock (AirframeState.t)
         while True:
-            t = k * h
-            # runs whose duration is reached: simulate() breaks before logging this row
+            t = k * self.ctrl_period
+            # runs whose duration is reached: simulate() breaks before this tick and advances
+            # to its duration; the steps before it are the ones flown towards t
+            ending = np.zeros(0, dtype=np.intp)
             if t >= self.t_first_end - TIME_TOL:
-                done = np.flatnonzero(t >= self.P.duration - TIME_TOL)
-                self._finish(done, ExitStatus.COMPLETED, [""] * done.size)
-                keep = np.flatnonzero(t < self.P.duration - TIME_TOL)
-                self._compact(keep, [])
-                if keep.size == 0:
-                    break
-            P, F = self.P, self.F
-            S = self.S
-            y = S.y
-            pd, vd, ad, yaw_d = self._references(t)
-            # ---------------- controller (NNAdaptiveController.step) ----------------
-            R = y[6:15].reshape(3, 3, -1)
-            p, v = y[0:3], y[3:6]
-            o0, o1, o2 = y[15], y[16], y[17]
-            zp = p + P.dl * R[:, 2] - pd
-            zv = v + P.dl * (R[:, 0] * o1 - R[:, 1] * o0) + P.kl * zp - vd
-            nu = np.empty((13, y.shape[1]))
-            nu[0:3] = R[0] * zp[0] + R[1] * zp[1] + R[2] * zp[2]
-            nu[3:6] = R[0] * zv[0] + R[1] * zv[1] + R[2] * zv[2]
-            nu[6] = -p[2]
-            nu[7:10] = v
-            nu[10:13] = y[15:18]
-            s = np.einsum("jb,jb->b", P.c, nu)
-            nn = np.einsum("jb,jb->b", nu, nu)
-            L = 2.0 * s * P.inv_s2
-            E = np.exp(-nn * P.inv_s2)
-            absL = np.abs(L)
-            if float(absL.max()) > self.L_ok:
-                self._grow(absL, nn)
-                S = self.S
-            ratios = np.empty((self.N, y.shape[1]))
-            ratios[0] = E
-            ratios[1:] = L * self.inv_m
-            ee = np.cumprod(ratios, axis=0)  # E L^m / m!
-            G = np.einsum("lbm,mb->lb", self.H, ee)  # E (Q e)
-            dh = np.einsum("lrb,lb->rb", S.C, G)  # theta_hat^T W
-            ww = np.einsum("mb,mb->b", ee, G)  # W . W
-            J = P.J
-            jo0, jo1, jo2 = J[0] * o0, J[1] * o1, J[2] * o2
-            gy0 = (o1 * jo2 - o2 * jo1) / J[0]
-            gy1 = (o2 * jo0 - o0 * jo2) / J[1]
-            q0 = o0 * o2 - gy1
-            q1 = o1 * o2 + gy0
-            q2 = -(o0 * o0 + o1 * o1)
-            xi = P.kpl * zp + P.kvl * zv + P.dl * (R[:, 0] * q0 + R[:, 1] * q1 + R[:, 2] * q2) \
-                + dh - ad
-            xi[2] += P.g
-            e = P.beta * zp + zv
-            th = np.tanh(e / P.eps)
-            a3 = xi + th * S.psi
-            s0 = np.minimum(P.om, np.maximum(-P.om, o0))
-            s1 = np.minimum(P.om, np.maximum(-P.om, o1))
-            w = R[0] * a3[0] + R[1] * a3[1] + R[2] * a3[2]
-            w[0] -= P.kd0 * s1
-            w[1] += P.kd1 * s0
-            u = np.einsum("ijb,jb->ib", P.M, w)
-            gd = o2
-            if self.yaw_any:
-                yaw = np.arctan2(R[1, 0], R[0, 0])
-                dy = yaw - yaw_d
-                rem = dy - (2.0 * math.pi) * np.rint(dy / (2.0 * math.pi))
-                gd = np.where(P.yaw_hold, o2 + P.k_yaw * rem, o2)
-            Tcmd = u[0]
-            tau = u[1:4].copy()
-            tau[2] = u[3] - P.k_gamma * gd * J[2]
-            # ---------------- adaptation (NNAdaptiveController._adapt) ----------------
-            xx = S.xx
-            act = xx > P.thB2
-            a_k = 1.0 - P.hK * P.k1
-            if act.any():
-                xy = e * dh - P.k1 * xx
-                d2 = (xx - P.thB2) * (xx - P.thB2)
-                scale = P.c_th * (d2 * d2) * (xy + np.sqrt(xy * xy + P.th_eps2sq))
-                a_k = np.where(act, 1.0 - P.hK * (P.k1 + scale), a_k)
-            b_k = P.hK * e
-            new2 = a_k * a_k * xx + 2.0 * a_k * b_k * dh + b_k * b_k * ww
-            guard = new2 > P.lim2
-            if guard.any():
-                f = np.where(guard, np.sqrt(P.lim2 / new2), 1.0)
-                a_k = np.where(guard, a_k * f, a_k)
-                b_k = np.where(guard, b_k * f, b_k)
-                new2 = np.where(guard, a_k * a_k * xx + 2.0 * a_k * b_k * dh + b_k * b_k * ww,
-                                new2)
-            C = S.C
-            C *= a_k
-            C += ee[:, None, :] * b_k
-            psi = S.psi
-            lam = th * e - P.k2 * psi
-            pp = psi[0] ** 2 + psi[1] ** 2 + psi[2] ** 2
-            proj = pp > P.Bp2
-            if proj.any():
-                py = psi[0] * lam[0] + psi[1] * lam[1] + psi[2] * lam[2]
-                q2 = (pp - P.Bp2) * (pp - P.Bp2)
-                sp = P.cp * (q2 * q2) * (py + np.sqrt(py * py + P.p_eps2sq))
-                lam = np.where(proj, lam - sp * psi, lam)
-            npsi = psi + P.dtKpsi * lam
-            pn = np.sqrt(npsi[0] ** 2 + npsi[1] ** 2 + npsi[2] ** 2)
-            clip = pn > P.psi_lim
-            if clip.any():
-                npsi = np.where(clip, npsi * (P.psi_lim / pn), npsi)
-            if self.const_any:
-                new2 = np.where(P.const, C[0] * C[0], new2)
-            S.xx = new2
-            S.psi = npsi
-            # ---------------- rotors (RotorAllocation.allocate_scalar) ----------------
-            base = 0.25 * Tcmd
-            rr = P.c1 * tau[0]
-            pq = P.c1 * tau[1]
-            yv = P.c3 * tau[2]
-            br = base - rr
-            bq = base + rr
-            raw = np.empty((4, br.size))
-            raw[0] = (br + pq) + yv
-            raw[1] = (br - pq) - yv
-            raw[2] = (bq - pq) + yv
-            raw[3] = (bq + pq) - yv
-            sat = ((raw < 0.0) | (raw > P.thrust_max)).any(axis=0)
-            Tc = np.minimum(np.maximum(raw, 0.0), P.thrust_max)
-            if self.eff_any:
-                Tc = Tc * P.eff
-            rt = _rotor_terms(P, Tc)
-            # ---------------- wind samples due at the start of the next step ----------------
-            dt = (k + 1) * h - t
-            t_end = t_air + dt
-            if F.wind:
-                self._wind(t_air, t_end)
-            # ---------------- first RK4 stage = the true accelerations ----------------
-            k1 = _rhs(P, F, y, rt, S.uw)
-            jn = P.J
-            wd0 = k1[15] - (tau[0] - (o1 * jn[2] * o2 - o2 * jn[1] * o1)) / jn[0]
-            wd1 = k1[16] - (tau[1] - (o2 * jn[0] * o0 - o0 * jn[2] * o2)) / jn[1]
-            d_true = k1[3:6] + (Tcmd / P.mass) * R[:, 2]
-            d_true[2] -= P.g
-            d_true -= P.dl * ((-R[:, 0]) * wd1 + R[:, 1] * wd0)
-            # ---------------- log ----------------
-            err = p - pd
-            err_n = np.sqrt(err[0] * err[0] + err[1] * err[1] + err[2] * err[2])
-            logged = k % self.log_every == 0
-            if logged:
-                j, c, big = self.row, self.cols, self.big
-                big["p"][j, c] = p.T
-                big["v"][j, c] = v.T
-                big["R"][j, c] = y[6:15].T
-                big["Omega"][j, c] = y[15:18].T
-                big["p_d"][j, c] = np.broadcast_to(pd, p.shape).T
-                big["v_d"][j, c] = np.broadcast_to(vd, p.shape).T
-                big["a_d"][j, c] = np.broadcast_to(ad, p.shape).T
-                big["T"][j, c] = Tcmd
-                big["tau"][j, c] = tau.T
-                big["T_applied"][j, c] = rt.T
-                big["d_hat"][j, c] = dh.T
-                big["d_true"][j, c] = d_true.T
-                big["z_p"][j, c] = zp.T
-                big["theta_norms"][j, c] = np.sqrt(new2).T
-                big["psi_norm"][j, c] = np.sqrt(
-                    npsi[0] * npsi[0] + npsi[1] * npsi[1] + npsi[2] * npsi[2])
-                self.big_sat[j, c] = sat
-                self.big_t[j] = t
-                self.row = j + 1
-            # ---------------- divergence (simulate() breaks after logging the row) ----------
-            # any inf/nan makes the sum non-finite; err_n <= div is False for nan too
-            ok = np.isfinite(Tcmd + tau[0] + tau[1] + tau[2] + err_n) & (err_n <= P.div)
-            if not ok.all():
-                finite = np.isfinite(Tcmd) & np.isfinite(tau).all(axis=0) & np.isfinite(err_n)
-                diverged = finite & (err_n > P.div)
-                dead = ~finite | diverged
-                bad = np.flatnonzero(~finite)
-                far = np.flatnonzero(diverged)
-                if logged:  # the row after which the run stops never gets a step
-                    for cols in (S.orig[bad], S.orig[far]):
-                        self.big["T_applied"][j, cols] = 0.0
-                        self.big_sat[j, cols] = False
-                self._finish(bad, ExitStatus.NONFINITE,
-                             [f"non-finite command or state at t={t:.3f}s"] * bad.size)
-                self._finish(far, ExitStatus.DIVERGED, [
-                    f"position error {err_n[b]:.2f} m > {P.div[b]} m at t={t:.3f}s"
-                    for b in far.tolist()])
-                keep = np.flatnonzero(~dead)
-                k1, Tc = self._compact(keep, [k1, Tc])
-                if keep.size == 0:
-                    break
-                P, S, y = self.P, self.S, self.S.y
-                rt = _rotor_terms(P, Tc)
-            # ---------------- RK4 (model._rk4) + _post ----------------
-            hs: float | FloatArray = dt
-            if F.wind:
-                hw = t_end - t_air
-                hs = np.where(P.w_on, hw, dt) if hw != dt else dt
-            hh = 0.5 * hs
-            k2 = _rhs(P, F, y + hh * k1, rt, S.uw)
-            k3 = _rhs(P, F, y + hh * k2, rt, S.uw)
-            k4 = _rhs(P, F, y + hs * k3, rt, S.uw)
-            yn = y + (hs / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
-            _post(P, yn)
-            S.y = yn
-            t_air = t_end
+                done = t >= self.P.duration - TIME_TOL
+                ending = np.flatnonzero(done)
+                self.live = np.where(done, self.P.duration, math.inf)
+            self._advance_to(t)
+            self.live = None
+            self._close_rows(k)
+            if ending.size:
+                self._finish(ending, ExitStatus.COMPLETED, [""] * ending.size)
+                self._compact(np.flatnonzero(t < self.P.duration - TIME_TOL))
+            if self.S.orig.size == 0 or not self._tick(k, t):
+                break
             k += 1
         return self._logs(self.contiguous)
+
+    def _close_rows(self, k: int) -> None:
+        """``_close_row``: what the rotors did in the hold after the previous tick's row."""
+        if k and (k - 1) % self.log_every == 0:
+            j, c = self.row - 1, self.cols
+            self.big_sat[j, c] = self.S.sat
+            self.big["T_applied"][j, c] = self.S.T_app
+
+    def _advance_to(self, target: float) -> None:
+        """``VehicleSession.advance_to`` for every run: integrate from event to event."""
+        self._events()
+        h, tol = self.h, TIME_TOL
+        while self.t < target - tol:
+            g = (self.k_int + 1) * h
+            kb = self.k_board * self.board_period if self.board_on else math.inf
+            t_next = min(g, self.next_frame, kb, target)
+            if t_next - g > -tol:
+                self.k_int += 1
+            self._step(t_next)
+            self._events()
+
+    def _events(self) -> None:
+        """``VehicleSession._events_at_now``: mocap frames and the board tick due now."""
+        if self.mocap:
+            while self.next_frame <= self.t + TIME_TOL:
+                tf = self.next_frame
+                self._measure(tf)
+                self.next_frame = self.sensor.frame_after(tf)
+        if self.board_on and self.k_board * self.board_period <= self.t + TIME_TOL:
+            P, S = self.P, self.S
+            # session.board_torque: -D clip(Omega, -limit, limit)
+            S.tb = P.neg_bD * np.minimum(np.maximum(S.y[15:18], P.neg_b_lim), P.b_lim)
+            self.k_board += 1
+            self.alloc = self.k1 = None
+
+    def _measure(self, tf: float) -> None:
+        """Capture frame ``frame_no`` at ``tf`` for every run and queue it."""
+        y = self.S.y
+        delivered, stamp, avail, p_m, R_m = measure(self.SP, tf, y[0:3], y[6:15],
+                                                    self.draws.next())
+        f = self.frame_no
+        Q = self.Q
+        first = int(Q.head.min())
+        if f - first >= Q.cap:
+            Q = self.Q = Q.grown(first, f - 1)
+        s = f % Q.cap
+        Q.ok[s] = delivered
+        Q.stamp[s] = stamp
+        Q.avail[s] = avail
+        Q.p[s] = p_m
+        Q.q[s] = rot_to_quat_rows(R_m)  # the node's conversion (simulate: rot_to_quat)
+        self.frame_no = f + 1
+
+    def _pop_frames(self, t: float) -> None:
+        """``frames_available(t)`` then ``estimator.update`` of each, in capture order."""
+        Q = self.Q
+        head = Q.head
+        f_lo, f_hi = int(head.min()), self.frame_no - 1
+        blocked = np.zeros(head.size, dtype=bool)
+        new_head = head.copy()
+        E = self.E
+        for f in range(f_lo, f_hi + 1):
+            s = f % Q.cap
+            mine = f >= head
+            arrived = Q.avail[s] <= t + TIME_TOL
+            ok = Q.ok[s]
+            pop = mine & ~blocked & ok & arrived
+            blocked |= mine & ok & ~arrived  # the deque pops from the front only
+            new_head = np.where(mine & ~blocked, f + 1, new_head)
+            if pop.any():
+                E, _ = estimator_update(self.SP, E, pop, Q.stamp[s], Q.p[s], Q.q[s])
+        self.E = E
+        self.Q = dataclasses.replace(Q, head=new_head)
+
+    def _step(self, t_next: float) -> None:
+        """``Airframe.step`` of every run from the session time to ``t_next``."""
+        P, F, S = self.P, self.F, self.S
+        dt = t_next - self.t
+        if self.alloc is None:
+            self.alloc = _allocate(P, S.cT, S.ctau + S.tb, self.eff_any)
+        _, sat, rt = self.alloc
+        if self.live is None:
+            S.sat |= sat
+            S.T_app = rt.T
+        else:  # a completing run only counts the steps simulate() takes before its end
+            live = self.t < self.live - TIME_TOL
+            S.sat |= sat & live
+            S.T_app = np.where(live, rt.T, S.T_app)
+        t_end = self.t_air + dt
+        if F.wind:
+            self._wind(self.t_air, t_end)
+        y = S.y
+        if self.k1 is None:
+            k1 = _rhs(P, F, y, rt, S.uw)
+        else:  # the tick's d_true evaluation; the wind input may have been redrawn since
+            k1 = self.k1
+            if F.wind:
+                k1[18:21] = S.uw - P.rate * y[18:21]
+        self.k1 = None
+        hs: float | FloatArray = dt
+        if F.wind:
+            hw = t_end - self.t_air
+            hs = np.where(P.w_on, hw, dt) if hw != dt else dt
+        hh = 0.5 * hs
+        k2 = _rhs(P, F, y + hh * k1, rt, S.uw)
+        k3 = _rhs(P, F, y + hh * k2, rt, S.uw)
+        k4 = _rhs(P, F, y + hs * k3, rt, S.uw)
+        yn = y + (hs / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+        _post(P, yn)
+        S.y = yn
+        self.t_air = t_end
+        self.t = t_next
+
+    def _tick(self, k: int, t: float) -> bool:
+        """One controller update of ``simulate()`` at ``t``; False when no run is left."""
+        if self.mocap:
+            self._pop_frames(t)
+            # the failsafe: NOMINAL while the newest accepted pose is fresh; the batch flies
+            # NOMINAL only, a run leaving it is handed to simulate() (see simulate_batch)
+            age = t - self.E.stamp
+            leave = ~np.isnan(self.E.stamp) & ((age > self.P.fs_disarm) | (age > self.P.fs_stale))
+            if leave.any():
+                for j in np.flatnonzero(leave).tolist():
+                    o = int(self.S.orig[j])
+                    self.rerun[o] = (f"the failsafe leaves NOMINAL at t={t:.3f}s (pose age "
+                                     f"{age[j]:.3f} s); the batch flies NOMINAL only")
+                    self.rows[o] = 0
+                self._compact(np.flatnonzero(~leave))
+                if self.S.orig.size == 0:
+                    return False
+        P, S = self.P, self.S
+        y = S.y
+        R_t = y[6:15].reshape(3, 3, -1)  # the true state, logged
+        if self.mocap:
+            E = self.E
+            has = ~np.isnan(E.stamp)
+            if has.all():
+                p, v, Rx, Om = E.p, E.v, E.R, E.Omega
+            else:  # no accepted pose yet: simulate() hands the controller the true state
+                p = np.where(has, E.p, y[0:3])
+                v = np.where(has, E.v, y[3:6])
+                Rx = np.where(has, E.R, y[6:15])
+                Om = np.where(has, E.Omega, y[15:18])
+            R = Rx.reshape(3, 3, -1)
+        else:
+            p, v, R, Om = y[0:3], y[3:6], R_t, y[15:18]
+        pd, vd, ad, yaw_d = self._references(t)
+        # ---------------- controller (NNAdaptiveController.step) ----------------
+        o0, o1, o2 = Om[0], Om[1], Om[2]
+        zp = p + P.dl * R[:, 2] - pd
+        zv = v + P.dl * (R[:, 0] * o1 - R[:, 1] * o0) + P.kl * zp - vd
+        nu = np.empty((13, y.shape[1]))
+        nu[0:3] = R[0] * zp[0] + R[1] * zp[1] + R[2] * zp[2]
+        nu[3:6] = R[0] * zv[0] + R[1] * zv[1] + R[2] * zv[2]
+        nu[6] = -p[2]
+        nu[7:10] = v
+        nu[10:13] = Om
+        s = np.einsum("jb,jb->b", P.c, nu)
+        nn = np.einsum("jb,jb->b", nu, nu)
+        L = 2.0 * s * P.inv_s2
+        E_ = np.exp(-nn * P.inv_s2)
+        absL = np.abs(L)
+        if float(absL.max()) > self.L_ok:
+            self._grow(absL, nn)
+            S = self.S
+        ratios = np.empty((self.N, y.shape[1]))
+        ratios[0] = E_
+        ratios[1:] = L * self.inv_m
+        ee = np.cumprod(ratios, axis=0)  # E L^m / m!
+        G = np.einsum("lbm,mb->lb", self.H, ee)  # E (Q e)
+        dh = np.einsum("lrb,lb->rb", S.C, G)  # theta_hat^T W
+        ww = np.einsum("mb,mb->b", ee, G)  # W . W
+        J = P.J
+        jo0, jo1, jo2 = J[0] * o0, J[1] * o1, J[2] * o2
+        gy0 = (o1 * jo2 - o2 * jo1) / J[0]
+        gy1 = (o2 * jo0 - o0 * jo2) / J[1]
+        q0 = o0 * o2 - gy1
+        q1 = o1 * o2 + gy0
+        q2 = -(o0 * o0 + o1 * o1)
+        xi = P.kpl * zp + P.kvl * zv + P.dl * (R[:, 0] * q0 + R[:, 1] * q1 + R[:, 2] * q2) \
+            + dh - ad
+        xi[2] += P.g
+        e = P.beta * zp + zv
+        th = np.tanh(e / P.eps)
+        a3 = xi + th * S.psi
+        s0 = np.minimum(P.om, np.maximum(-P.om, o0))
+        s1 = np.minimum(P.om, np.maximum(-P.om, o1))
+        w = R[0] * a3[0] + R[1] * a3[1] + R[2] * a3[2]
+        w[0] -= P.kd0 * s1
+        w[1] += P.kd1 * s0
+        u = np.einsum("ijb,jb->ib", P.M, w)
+        gd = o2
+        if self.yaw_any:
+            yaw = np.arctan2(R[1, 0], R[0, 0])
+            dy = yaw - yaw_d
+            rem = dy - (2.0 * math.pi) * np.rint(dy / (2.0 * math.pi))
+            gd = np.where(P.yaw_hold, o2 + P.k_yaw * rem, o2)
+        Tcmd = u[0]
+        tau = u[1:4].copy()
+        tau[2] = u[3] - P.k_gamma * gd * J[2]
+        # ---------------- adaptation (NNAdaptiveController._adapt) ----------------
+        if not (np.abs(e) < ABSURD).all():
+            # _adapt saturates absurd inputs at ABSURD, with Python's min/max: NaN -> -ABSURD
+            e = np.where(np.isnan(e), -ABSURD, np.minimum(ABSURD, np.maximum(-ABSURD, e)))
+            th = np.tanh(e / P.eps)
+        xx = S.xx
+        act = xx > P.thB2
+        a_k = 1.0 - P.hK * P.k1
+        if act.any():
+            xy = e * dh - P.k1 * xx
+            d2 = (xx - P.thB2) * (xx - P.thB2)
+            scale = P.c_th * (d2 * d2) * (xy + np.sqrt(xy * xy + P.th_eps2sq))
+            a_k = np.where(act, 1.0 - P.hK * (P.k1 + scale), a_k)
+        b_k = P.hK * e
+        new2 = a_k * a_k * xx + 2.0 * a_k * b_k * dh + b_k * b_k * ww
+        guard = new2 > P.lim2
+        if guard.any():
+            f = np.where(guard, np.sqrt(P.lim2 / new2), 1.0)
+            a_k = np.where(guard, a_k * f, a_k)
+            b_k = np.where(guard, b_k * f, b_k)
+            new2 = np.where(guard, a_k * a_k * xx + 2.0 * a_k * b_k * dh + b_k * b_k * ww,
+                            new2)
+        C = S.C
+        C *= a_k
+        C += ee[:, None, :] * b_k
+        psi = S.psi
+        lam = th * e - P.k2 * psi
+        pp = psi[0] ** 2 + psi[1] ** 2 + psi[2] ** 2
+        proj = pp > P.Bp2
+        if proj.any():
+            py = psi[0] * lam[0] + psi[1] * lam[1] + psi[2] * lam[2]
+            q2 = (pp - P.Bp2) * (pp - P.Bp2)
+            sp = P.cp * (q2 * q2) * (py + np.sqrt(py * py + P.p_eps2sq))
+            lam = np.where(proj, lam - sp * psi, lam)
+        npsi = psi + P.dtKpsi * lam
+        pn = np.sqrt(npsi[0] ** 2 + npsi[1] ** 2 + npsi[2] ** 2)
+        clip = pn > P.psi_lim
+        if clip.any():
+            npsi = np.where(clip, npsi * (P.psi_lim / pn), npsi)
+        if self.const_any:
+            new2 = np.where(P.const, C[0] * C[0], new2)
+        S.xx = new2
+        S.psi = npsi
+        # ---------------- set_command; the applied command (plus the board's torque) ---------
+        tau_a = tau + S.tb
+        self.alloc = _allocate(P, Tcmd, tau_a, self.eff_any)
+        rt = self.alloc[2]
+        S.cT, S.ctau = Tcmd, tau
+        S.sat = np.zeros(y.shape[1], dtype=bool)
+        # ---------------- d_true: lumped_disturbance() w.r.t. the controller's model -------
+        k1 = _rhs(P, self.F, y, rt, S.uw)  # also the next step's first RK4 stage
+        self.k1 = k1
+        ot0, ot1, ot2 = y[15], y[16], y[17]
+        wd0 = k1[15] - (tau_a[0] - (ot1 * J[2] * ot2 - ot2 * J[1] * ot1)) / J[0]
+        wd1 = k1[16] - (tau_a[1] - (ot2 * J[0] * ot0 - ot0 * J[2] * ot2)) / J[1]
+        d_true = k1[3:6] + (Tcmd / P.mass) * R_t[:, 2]
+        d_true[2] -= P.g
+        d_true -= P.dl * ((-R_t[:, 0]) * wd1 + R_t[:, 1] * wd0)
+        # ---------------- log (the true state) ----------------
+        p_t = y[0:3]
+        err = p_t - pd
+        err_n = np.sqrt(err[0] * err[0] + err[1] * err[1] + err[2] * err[2])
+        if k % self.log_every == 0:
+            j, c, big = self.row, self.cols, self.big
+            big["p"][j, c] = p_t.T
+            big["v"][j, c] = y[3:6].T
+            big["R"][j, c] = y[6:15].T
+            big["Omega"][j, c] = y[15:18].T
+            big["p_d"][j, c] = np.broadcast_to(pd, p_t.shape).T
+            big["v_d"][j, c] = np.broadcast_to(vd, p_t.shape).T
+            big["a_d"][j, c] = np.broadcast_to(ad, p_t.shape).T
+            big["T"][j, c] = Tcmd
+            big["tau"][j, c] = tau.T
+            big["d_hat"][j, c] = dh.T
+            big["d_true"][j, c] = d_true.T
+            big["z_p"][j, c] = zp.T
+            big["theta_norms"][j, c] = np.sqrt(new2).T
+            big["psi_norm"][j, c] = np.sqrt(
+                npsi[0] * npsi[0] + npsi[1] * npsi[1] + npsi[2] * npsi[2])
+            self.big_t[j] = t
+            self.row = j + 1
+        # ---------------- divergence (simulate() breaks after logging the row) ----------
+        # any inf/nan makes the sum non-finite; err_n <= div is False for nan too
+        ok = np.isfinite(Tcmd + tau[0] + tau[1] + tau[2] + err_n) & (err_n <= P.div)
+        if not ok.all():
+            finite = np.isfinite(Tcmd) & np.isfinite(tau).all(axis=0) & np.isfinite(err_n)
+            diverged = finite & (err_n > P.div)
+            bad = np.flatnonzero(~finite)
+            far = np.flatnonzero(diverged)
+            self._finish(bad, ExitStatus.NONFINITE,
+                         [f"non-finite command or state at t={t:.3f}s"] * bad.size)
+            self._finish(far, ExitStatus.DIVERGED, [
+                f"position error {err_n[b]:.2f} m > {P.div[b]} m at t={t:.3f}s"
+                for b in far.tolist()])
+            self._compact(np.flatnonzero(~(~finite | diverged)))
+        return bool(self.S.orig.size)
 
     def _wind(self, t_air: float, t_end: float) -> None:
         """Draw the wind samples due at ``t_air`` (Airframe.step) and update the inputs."""
@@ -993,3 +1313,13 @@ class _Batch:
         if self.t_wind_next < t_end - tol:
             raise RuntimeError("simulate_batch: a wind sample boundary fell inside an "
                                "integrator step (check_run should have refused this run)")
+
+
+def _unspawned_copy(rng: np.random.Generator) -> np.random.Generator:
+    """A generator whose ``spawn`` gives the children ``rng.spawn`` gives now (the rerun's)."""
+    ss = rng.bit_generator.seed_seq
+    if not isinstance(ss, np.random.SeedSequence):
+        return rng  # cannot spawn: simulate() will say so
+    fresh = np.random.SeedSequence(ss.entropy, spawn_key=ss.spawn_key, pool_size=ss.pool_size,
+                                   n_children_spawned=ss.n_children_spawned)
+    return np.random.Generator(type(rng.bit_generator)(fresh))
