@@ -171,6 +171,14 @@ def cmd_sim(args: argparse.Namespace) -> int:
     if args.log:
         Path(args.log).parent.mkdir(parents=True, exist_ok=True)
         write_csv(log, args.log)
+    if args.mcap:
+        from quadnn_ros.flight_bag import write_sim_bag
+
+        every = max(1, round(len(log.t) / max(run.sim.duration, 1e-9) / 100.0))  # ~100 Hz rows
+        write_sim_bag(log, args.mcap, every=every, run={
+            "scenario": run.scenario.name, "controller": args.controller, "seed": args.seed,
+            "duration": float(run.sim.duration), "metrics": dict(run.scenario.metrics),
+            "divergence_error": float(run.sim.divergence_error), "source": "quadnn sim"})
     if args.plot:
         from quadnn_ros.plotting import plot_fig4
 
@@ -198,6 +206,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", help="write metrics JSON here")
     s.add_argument("--log", help="write the per-update CSV log here (NED, SI)")
     s.add_argument("--plot", help="write the Fig. 4 plot (PNG) here")
+    s.add_argument("--mcap", help="write the flight as a bag with the closed loop's topics "
+                                  "(about 100 Hz rows; quadnn plot / metrics read it)")
     s.add_argument("--controller-params", type=Path, default=None,
                    help="controller params file (default params/controller.yaml)")
     s.add_argument("--sim-params", type=Path, default=None,

@@ -278,4 +278,53 @@ def describe(bag: Bag) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["bag_metrics", "describe", "plot_fig5", "read_flight", "run_description"]
+def write_sim_bag(log: SimLog, path: Path | str, *, run: dict[str, Any] | None = None,
+                  every: int = 1) -> int:
+    """A core-only flight (``quadnn sim --mcap``) as a bag with the closed loop's topics.
+
+    One message per log row (every ``every``-th) on ``/sim/ground_truth``, ``/cmd/wrench``,
+    ``/quadnn/reference`` (level, yaw not logged), ``/quadnn/disturbance_estimate`` and
+    ``/sim/disturbance``, stamped and logged at the row's time; ``run`` is stored as the
+    ``quadnn_run`` metadata (so ``quadnn metrics`` and ``quadnn plot`` read the bag as they read
+    a ROS flight). No mocap poses: ``quadnn replay --check`` needs a ROS bag. Returns the number
+    of messages written.
+    """
+    from rclpy.serialization import serialize_message
+
+    from msg_bridge.encoding import BagWriter
+    from msg_bridge.messages import odometry_to_msg, pose_to_msg, vector_to_msg, wrench_to_msg
+    from quadnn_core.types import Command, VehicleState
+
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    eye = np.eye(3)
+    n = 0
+    with out.open("wb") as f:
+        w = BagWriter(f, library="quadnn sim --mcap")
+        if run:
+            w.add_metadata(RUN_RECORD, {k: v if isinstance(v, str) else json.dumps(v)
+                                        for k, v in run.items()})
+        for i in range(0, len(log.t), max(1, int(every))):
+            t = float(log.t[i])
+            ns = round(t * 1e9)
+            x = VehicleState(log.p[i], log.v[i], log.R[i], log.Omega[i])
+            msgs: list[tuple[str, str, Any]] = [
+                (TRUTH, "nav_msgs/msg/Odometry", odometry_to_msg(t, x)),
+                (WRENCH, "geometry_msgs/msg/WrenchStamped",
+                 wrench_to_msg(t, Command(float(log.T[i]), log.tau[i]))),
+                (REFERENCE, "geometry_msgs/msg/PoseStamped", pose_to_msg(t, log.p_d[i], eye))]
+            if np.isfinite(log.d_hat[i]).all():
+                msgs.append((D_HAT, "geometry_msgs/msg/Vector3Stamped",
+                             vector_to_msg(t, log.d_hat[i])))
+            if np.isfinite(log.d_true[i]).all():
+                msgs.append((D_TRUE, "geometry_msgs/msg/Vector3Stamped",
+                             vector_to_msg(t, log.d_true[i])))
+            for topic, type_name, msg in msgs:
+                w.write(topic, type_name, serialize_message(msg), ns, ns)
+                n += 1
+        w.finish()
+    return n
+
+
+__all__ = ["bag_metrics", "describe", "plot_fig5", "read_flight", "run_description",
+           "write_sim_bag"]

@@ -286,3 +286,29 @@ def test_playing_a_bag_with_its_clock_drives_the_controller_node(tmp_path: Path)
     rate = (len(stamps) - 1) / (stamps[-1] - stamps[0])
     assert 40.0 <= rate <= 45.5
     assert all(0.0 <= m.wrench.force.z <= 5.452 for m in got)
+
+
+def test_quadnn_sim_mcap_writes_a_bag_the_bag_tools_and_other_readers_read(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from rosbags.highlevel import AnyReader
+
+    bag, js = tmp_path / "sim.mcap", tmp_path / "sim.json"
+    assert quadnn("sim", "--scenario", "hover", "--duration", "8", "--mcap", bag,
+                  "--json", js) == 0
+    with AnyReader([bag]) as r:
+        topics = Counter(c.topic for c, _t, _d in r.messages())
+    assert set(topics) == {"/sim/ground_truth", "/cmd/wrench", "/quadnn/reference",
+                           "/quadnn/disturbance_estimate", "/sim/disturbance"}
+    assert topics["/cmd/wrench"] == 800  # 100 Hz rows of the 1 kHz log
+    capsys.readouterr()
+    assert quadnn("metrics", bag, "--ss-start", "4") == 0
+    from_bag = json.loads(capsys.readouterr().out)
+    from quadnn_ros.cli import metrics_of, run_scenario
+
+    log, _ = run_scenario("hover", "nn", 0, duration=8.0)
+    direct = metrics_of(log, {"ss_start": 4.0})
+    # the same flight seen at 100 Hz instead of 1 kHz
+    assert from_bag["ss_mean_err_m"] == pytest.approx(direct["ss_mean_err_m"], rel=0.02)
+    assert from_bag["scenario"] == "hover" and from_bag["controller"] == "nn"
+    assert quadnn("replay", bag, "--check") == 2  # no poses, no parameters: said clearly
+    assert "no parameters of /quadnn_controller" in error_line(capsys)

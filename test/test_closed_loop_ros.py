@@ -84,12 +84,10 @@ def test_ros_closed_loop_tracks_clelia_mass_like_the_core_only_run(tmp_path: Pat
 
 @pytest.mark.slow
 @needs_controller
-@pytest.mark.xfail(strict=False, reason=(
-    "the controller's rclpy SingleThreadedExecutor takes one pose per wait and runs a ready "
-    "timer first, so now and then a tick computes without its last frame; the sim's "
-    "frame_margin makes that rare, a controller that drains its pose queue in the tick makes "
-    "it exact (test_sim_node's deterministic-controller test)"))
 def test_ros_closed_loop_is_deterministic_for_a_seed(tmp_path: Path) -> None:
+    # lockstep: the sim publishes every frame stamped up to a tick before that tick's clock,
+    # and the controller takes its whole pose queue at the tick (quadnn_ros.loop), so the
+    # commands are a function of the seed (replay --check relies on the same property)
     from quadnn_ros.closed_loop import read_flight, run_closed_loop
 
     logs = []

@@ -374,7 +374,7 @@ def test_recorded_bag_is_read_back_by_rosbags_and_mcap_ros2(tmp_path: Path,
 
 
 def test_schema_text_is_rosbag2s_msg_concatenation() -> None:
-    from quadnn_ros.nodes.recorder import full_definition, msg_text
+    from msg_bridge.encoding import full_definition, msg_text
 
     text = full_definition("geometry_msgs/msg/PoseStamped")
     parts = text.split("\n" + "=" * 80 + "\n")

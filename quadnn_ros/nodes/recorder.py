@@ -28,10 +28,7 @@ them.
 from __future__ import annotations
 
 import json
-import os
-import re
 import signal
-import struct
 import sys
 import time
 from pathlib import Path
@@ -40,7 +37,6 @@ from typing import Any
 
 import rclpy
 import yaml
-from mcap.writer import CompressionType, Writer
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import SingleThreadedExecutor
@@ -51,6 +47,12 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
 from msg_bridge.bag import message_class
+from msg_bridge.encoding import (
+    COMPRESSIONS,
+    BagWriter,
+    header_stamp_ns,
+    share_dirs,
+)
 
 NODE_NAME = "quadnn_recorder"
 
@@ -75,97 +77,11 @@ RELIABLE_TOPICS = frozenset({"/cmd/wrench", "/sim/ground_truth", "/sim/disturban
 #: Metadata record names.
 PARAMETERS_RECORD = "ros_parameters:"
 RUN_RECORD = "quadnn_run"
-COMPRESSIONS = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
-                "none": CompressionType.NONE}
-
-_SEPARATOR = "=" * 80
-# rosbag2's dependency scan of a .msg text (rosbag2_cpp LocalMessageDefinitionSource).
-_MSG_FIELD_TYPE = re.compile(r"(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+")
-_PRIMITIVES = frozenset({
-    "bool", "byte", "char", "float32", "float64", "int8", "uint8", "int16", "uint16", "int32",
-    "uint32", "int64", "uint64", "string", "wstring",
-})
-
-
-# -- message definitions ---------------------------------------------------------------------
-
-def share_dirs() -> list[Path]:
-    """Prefixes searched for ``share/<pkg>/msg/<Name>.msg``: the venv, then the ament path."""
-    roots = [os.environ.get("VIRTUAL_ENV", ""), sys.prefix,
-             *os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep)]
-    out: list[Path] = []
-    for r in roots:
-        if r and (Path(r) / "share").is_dir() and Path(r) / "share" not in out:
-            out.append(Path(r) / "share")
-    return out
-
-
-def _split_type(name: str) -> tuple[str, str]:
-    """``pkg/msg/Name`` or ``pkg/Name`` -> ``(pkg, Name)``."""
-    parts = name.split("/")
-    if len(parts) == 3 and parts[1] == "msg":
-        return parts[0], parts[2]
-    if len(parts) == 2:
-        return parts[0], parts[1]
-    raise ValueError(f"not a message type name: {name!r}")
-
-
-def msg_text(type_name: str, shares: list[Path] | None = None) -> str:
-    """The ``.msg`` file of ``type_name``, verbatim."""
-    pkg, name = _split_type(type_name)
-    for share in shares or share_dirs():
-        p = share / pkg / "msg" / f"{name}.msg"
-        if p.is_file():
-            return p.read_text()
-    raise FileNotFoundError(f"no {pkg}/msg/{name}.msg under {', '.join(map(str, shares or []))}"
-                            if shares else f"no {pkg}/msg/{name}.msg in share/ of the prefixes")
-
-
-def msg_dependencies(text: str, package: str) -> list[str]:
-    """Field types of a ``.msg`` text as ``pkg/Name``, sorted (rosbag2 keeps a ``std::set``)."""
-    deps = set()
-    for m in _MSG_FIELD_TYPE.finditer(text):
-        t = m.group(1)
-        if t in _PRIMITIVES:
-            continue
-        deps.add(t if "/" in t else f"{package}/{t}")
-    return sorted(deps)
-
-
-def full_definition(type_name: str, shares: list[Path] | None = None) -> str:
-    """The ``ros2msg`` schema text of ``type_name``, as rosbag2 concatenates it.
-
-    The root text comes first; each dependency not seen yet follows depth-first (sorted within
-    a level) as ``"\\n" + 80 '=' + "\\nMSG: pkg/Name\\n" + its text``.
-    """
-    seen: set[str] = set()
-
-    def append(name: str) -> str:
-        pkg, _ = _split_type(name)
-        text = msg_text(name, shares)
-        out = text
-        for dep in msg_dependencies(text, pkg):
-            if dep not in seen:
-                seen.add(dep)
-                out += f"\n{_SEPARATOR}\nMSG: {dep}\n" + append(dep)
-        return out
-
-    return append(type_name)
-
 
 def has_header(cls: Any) -> bool:
     """Whether the first field of the message is a ``std_msgs/Header``."""
     fields = list(cls.get_fields_and_field_types().items())
     return bool(fields) and fields[0][1] == "std_msgs/Header"
-
-
-def header_stamp_ns(data: bytes) -> int | None:
-    """``header.stamp`` of a CDR message whose first field is a Header (ns), from the bytes."""
-    if len(data) < 12:
-        return None
-    fmt = "<iI" if data[1] & 1 else ">iI"  # encapsulation 0x0001 CDR_LE, 0x0000 CDR_BE
-    sec, nsec = struct.unpack_from(fmt, data, 4)
-    return max(0, sec * 1_000_000_000 + nsec)
 
 
 def qos_yaml(profiles: list[QoSProfile]) -> str:
@@ -209,7 +125,7 @@ def _plain(value: Any) -> Any:
 # -- the node ----------------------------------------------------------------------------------
 
 class Recorder:
-    """Raw subscriptions -> an MCAP :class:`~mcap.writer.Writer`."""
+    """Raw subscriptions -> a rosbag2-style MCAP (:class:`msg_bridge.encoding.BagWriter`)."""
 
     def __init__(self, node: Node) -> None:
         self.node = node
@@ -265,12 +181,11 @@ class Recorder:
             raise ValueError(f"parameter 'compression': {compression!r} is not one of "
                              f"{', '.join(COMPRESSIONS)}")
         run_meta = run_metadata(str(n.get_parameter("metadata").value))
-        self.shares = share_dirs()
         self.output.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.output, "wb")  # closed in close()
-        self.writer = Writer(self._file, chunk_size=int(n.get_parameter("chunk_size").value),
-                             compression=COMPRESSIONS[compression])
-        self.writer.start(profile="ros2", library=f"{NODE_NAME} (python mcap)")
+        self.writer = BagWriter(self._file, compression=compression,
+                                chunk_size=int(n.get_parameter("chunk_size").value),
+                                library=f"{NODE_NAME} (python mcap)", shares=share_dirs())
         if run_meta:
             self.writer.add_metadata(RUN_RECORD, run_meta)
         self._param_clients = {
@@ -280,8 +195,6 @@ class Recorder:
         self._params_pending: dict[str, tuple[str, list[str], Any]] = {}
         self.parameters_stored: set[str] = set()
         self._wait_params = bool(n.get_parameter("wait_for_parameters").value)
-        self._schemas: dict[str, int] = {}
-        self._channels: dict[str, int] = {}
         self._subs: dict[str, Any] = {}
         self.counts: dict[str, int] = {}
         self.received = 0
@@ -375,27 +288,14 @@ class Recorder:
                 len(self.parameters_stored) == len(self._param_clients):
             self._graph_timer.cancel()
 
-    def _channel(self, topic: str, type_name: str) -> int:
-        if type_name not in self._schemas:
-            self._schemas[type_name] = self.writer.register_schema(
-                name=type_name, encoding="ros2msg",
-                data=full_definition(type_name, self.shares).encode())
-        offered = [p.qos_profile for p in self.node.get_publishers_info_by_topic(topic)]
-        cid = self.writer.register_channel(
-            topic=topic, message_encoding="cdr", schema_id=self._schemas[type_name],
-            metadata={"offered_qos_profiles": qos_yaml(offered)})
-        self._channels[topic] = cid
-        return cid
-
     def _on_message(self, topic: str, type_name: str, stamped: bool, data: bytes) -> None:
         log_time = self.node.get_clock().now().nanoseconds
-        cid = self._channels.get(topic)
-        if cid is None:
-            cid = self._channel(topic, type_name)
+        if not self.writer.has_channel(topic):
+            offered = [p.qos_profile for p in self.node.get_publishers_info_by_topic(topic)]
+            self.writer.channel(topic, type_name, offered_qos=qos_yaml(offered))
         stamp = header_stamp_ns(data) if stamped else None
-        self.writer.add_message(channel_id=cid, log_time=log_time, data=bytes(data),
-                                publish_time=log_time if stamp is None else stamp,
-                                sequence=self.counts[topic])
+        self.writer.write(topic, type_name, data, log_time,
+                          log_time if stamp is None else stamp)
         self.counts[topic] += 1
         self.received += 1
 
