@@ -72,8 +72,8 @@ How
   ``MocapSensor.measure`` does.
 - **Ending runs.** A run that completes, diverges or goes non-finite is finalised with the
   status and message ``simulate()`` gives it and removed from the arrays; the others go on.
-  (Where the scalar code raises ``OverflowError`` on an absurd state, the batch reports
-  ``NONFINITE`` instead.)
+  (Where the scalar code would raise an arithmetic error on a state near the float limit, the
+  batch reports ``NONFINITE`` instead.)
 - **Logs.** One ``(rows, B, width)`` array per field, a contiguous row written per controller
   tick, split into contiguous per-run arrays at the end. Memory is that of B ``simulate()``
   logs (~370 B per run and row: 22 MB for 60 s at 1 kHz, 1 MB at 45 Hz); ``log_every`` thins

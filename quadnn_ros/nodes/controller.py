@@ -76,9 +76,9 @@ adaptive laws are not integrated (the pre-step snapshot is restored, as ``~/set_
 false`` does), counted in ``saturation.adaptation_skipped``. A NaN or inf command never leaves the
 node: it is replaced by the failsafe's HOLD descent (by zero if no hover thrust is known yet), the
 adaptive state is restored, and the reason goes to the log and the status
-(``guard.substituted_commands``, ``guard.last_substitution``); a law that raises (an
-``OverflowError`` on an absurd state, the geometric law's singular set) is handled the same way
-instead of stopping the node. A non-finite disturbance estimate is not published
+(``guard.substituted_commands``, ``guard.last_substitution``); a law that raises (the
+geometric law's singular set, an arithmetic error on a state near the float limit) is handled
+the same way instead of stopping the node. A non-finite disturbance estimate is not published
 (``guard.nonfinite_disturbance``).
 
 Load: the pose subscription is best-effort keep-last ``POSE_QUEUE_DEPTH`` (10), so a flood or a
