@@ -30,7 +30,13 @@ def generate_launch_description() -> LaunchDescription:
     )
     recorder = Node(
         package="quadnn_ros", executable="recorder", name="quadnn_recorder",
-        parameters=[{"output": bag}], output="screen",
+        # as quadnn_ros.closed_loop: sim-time receive times, the sim's topics subscribed once
+        # the controller's are matched and its parameters stored (quadnn replay --check)
+        parameters=[{"output": bag, "use_sim_time": True, "wait_for_parameters": True,
+                     "wait_for_publishers": ["/cmd/wrench", "/quadnn/reference",
+                                             "/quadnn/disturbance_estimate", "/quadnn/status",
+                                             "/quadnn/tick"]}],
+        output="screen",
     )
     sim = Node(
         package="quadnn_ros", executable="sim", name="quadnn_sim",
