@@ -10,8 +10,10 @@ the stamp of every recorded ``/cmd/wrench``. Before the tick at ``t`` it receive
 order recorded, the poses the node had taken by then: those up to the stamp the node reported
 for that command on ``/quadnn/tick`` (``sensor_msgs/TimeReference``: ``time_ref`` = stamp of the
 newest pose the command used), or, in a bag without that topic, those stamped up to ``t``.
-Live parameter changes recorded on ``/parameter_events`` for the node are applied before the
-first tick at or after their stamp. Each recomputed command is compared field by field
+Live parameter changes recorded on ``/parameter_events`` for the node are applied in order,
+each before the first tick whose ``/quadnn/tick`` counts it (``source = "quadnn_controller
+config K"``: K accepted changes so far), or before the first tick at or after its stamp in a bag
+without those counts. Each recomputed command is compared field by field
 (``force.x/y/z``, ``torque.x/y/z`` of the ``WrenchStamped``, FLU) with the recorded one; a
 difference beyond ``atol + rtol |recorded|`` (defaults 1e-9 N or N m and 1e-9: the same code
 on the same inputs gives the same bits on one machine; the margin covers libm and BLAS rounding
@@ -246,10 +248,15 @@ def check_bag(path: Path | str, *, overrides: Mapping[str, Any] | None = None,
     loop = ControlLoop(settings)
     # which poses each tick had: the node's /quadnn/tick (exact), else their stamps (lockstep)
     used: dict[int, int] = {}
+    version: dict[int, int] = {}  # tick stamp -> live changes the node had accepted by then
     if bag.counts().get(topics.tick, 0):
         for m in bag.messages([topics.tick]):
-            ref = bag.decode(m).time_ref
+            tick = bag.decode(m)
+            ref = tick.time_ref
             used[m.publish_time] = int(ref.sec) * 1_000_000_000 + int(ref.nanosec)
+            head, _, k = str(tick.source).rpartition(" config ")
+            if head and k.isdigit():
+                version[m.publish_time] = int(k)
     else:
         report.notes.append(f"note: no {topics.tick} in the bag: each tick is taken to have "
                             "had every pose stamped up to it (exact for lockstep bags)")
@@ -259,9 +266,18 @@ def check_bag(path: Path | str, *, overrides: Mapping[str, Any] | None = None,
              "estimator": set(estimator_names())}
     j = 0
     t_prev = 0  # ns, the previous tick: the node took these poses between it and this one
+    # live changes: by the node's count on /quadnn/tick when it has one (exact: the i-th
+    # recorded change is applied before the first tick that counts it), else by stamp
+    base: int | None = None
+    applied = 0
     for wm in wrenches:
         t_ns = wm.publish_time
-        while events and events[0][0] <= t_ns:
+        if base is None and t_ns in version:  # changes before the bag's first tick
+            early = sum(1 for e in events if e[0] < t_ns)
+            base = version[t_ns] - early
+        while events and (events[0][0] <= t_ns if base is None or t_ns not in version
+                          else base + applied < version[t_ns]):
+            applied += 1
             _stamp, change = events.pop(0)
             values.update(change)
             new = settings_from_values(values, source=source)

@@ -312,3 +312,72 @@ def test_quadnn_sim_mcap_writes_a_bag_the_bag_tools_and_other_readers_read(
     assert from_bag["scenario"] == "hover" and from_bag["controller"] == "nn"
     assert quadnn("replay", bag, "--check") == 2  # no poses, no parameters: said clearly
     assert "no parameters of /quadnn_controller" in error_line(capsys)
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+def test_a_live_gain_change_mid_flight_is_recorded_and_replayed_exactly(tmp_path: Path) -> None:
+    """A gain set over the parameter services while the closed loop flies: the bag records it
+    on /parameter_events, the node counts it on /quadnn/tick, and --check applies it exactly
+    where the node did (without it the recomputation departs at that tick)."""
+    import threading
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+    from ros_helpers_controller import random_domain, wait_until
+    from rosgraph_msgs.msg import Clock
+
+    from quadnn_ros.closed_loop import run_closed_loop
+    from quadnn_ros.replay import check_bag
+
+    domain = random_domain()
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=domain)
+    node = rclpy.create_node("live_tuner", context=ctx)
+    clock = {"t": 0.0}
+    node.create_subscription(Clock, "/clock", lambda m: clock.update(
+        t=m.clock.sec + 1e-9 * m.clock.nanosec), 10)
+    client = AsyncParameterClient(node, "/quadnn_controller")
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    threading.Thread(target=ex.spin, daemon=True).start()
+    answer: dict[str, object] = {}
+
+    def tune() -> None:  # in the background: the runner needs the main thread (signals)
+        try:
+            wait_until(lambda: clock["t"] >= 2.0, 90.0, "2 s of flight")
+            fut = client.set_parameters([Parameter("gains.k_lambda", value=0.3)])
+            wait_until(fut.done, 10.0, "the parameter change")
+            answer["ok"] = fut.result().results[0].successful
+        except AssertionError as exc:
+            answer["error"] = str(exc)
+
+    tuner = threading.Thread(target=tune, daemon=True)
+    tuner.start()
+    try:
+        run_closed_loop("clelia_mass", tmp_path, duration=6.0, domain=domain)
+        tuner.join(timeout=10.0)
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    assert answer.get("ok") is True, answer
+    report = check_bag(tmp_path / "flight.mcap")
+    assert report.ok, report.text()
+    assert any("applying 1 recorded parameter change" in n for n in report.notes)
+    # ... while the same start parameters without the recorded change (a params file: the
+    # events are not applied) match up to the change and depart after it
+    import yaml
+
+    from msg_bridge.bag import open_bag
+    from quadnn_ros.replay import recorded_parameters
+    from quadnn_ros.settings import nest
+
+    values, _ = recorded_parameters(open_bag(tmp_path / "flight.mcap"))
+    params = tmp_path / "start.yaml"
+    params.write_text(yaml.safe_dump({"quadnn_controller": {"ros__parameters": nest(values)}}))
+    stale = check_bag(tmp_path / "flight.mcap", params_file=params)
+    assert not stale.ok and stale.first is not None and stale.first.stamp >= 2.0, stale.text()

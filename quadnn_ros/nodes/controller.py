@@ -258,7 +258,10 @@ class ControllerNode(Node):
                                                  event_callbacks=quiet_pub)
         self._pub_tick = self.create_publisher(TimeReference, t.tick, 10,
                                                event_callbacks=quiet_pub)
-        self._tick_msg = TimeReference(source=NODE_NAME)
+        # source = "<node> config <k>": k accepted live changes so far (replay --check applies
+        # the recorded /parameter_events by it)
+        self._config_version = 0
+        self._tick_msg = TimeReference(source=f"{NODE_NAME} config 0")
         self._newest_pose_stamp: Any = None  # header.stamp (Time) of the newest accepted pose
         self._srv_reset = self.create_service(Trigger, "~/reset", self._on_reset)
         self._srv_adapt = self.create_service(SetBool, "~/set_adaptation", self._on_set_adaptation)
@@ -356,6 +359,8 @@ class ControllerNode(Node):
         names = {p.name for p in params}
         old, new = self._settings, self.load_settings()
         self._settings = new
+        self._config_version += 1
+        self._tick_msg.source = f"{NODE_NAME} config {self._config_version}"
         self._loop.reconfigure(new, names, block_names=self._block_names,
                                structural=self._structural,
                                estimator_names=self._estimator_names)
