@@ -373,6 +373,38 @@ def test_recorded_bag_is_read_back_by_rosbags_and_mcap_ros2(tmp_path: Path,
     assert dict(decoded) == want
 
 
+def test_all_topics_records_a_topic_that_shows_up_later(tmp_path: Path) -> None:
+    import rclpy
+    from std_msgs.msg import String
+
+    from msg_bridge.bag import open_bag
+
+    bag = tmp_path / "all.mcap"
+    with processes(tmp_path) as procs:
+        start_recorder(procs, bag, "all_topics:=true", "parameters_of:=['']")
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx, domain_id=procs.domain)
+        node = rclpy.create_node("chatter", context=ctx)
+        try:
+            pub = node.create_publisher(String, "/chatter", 10)
+            deadline = time.monotonic() + 30.0
+            while pub.get_subscription_count() == 0:  # the recorder found it in the graph
+                assert time.monotonic() < deadline, procs.log("recorder")
+                time.sleep(0.05)
+            for i in range(20):
+                pub.publish(String(data=f"hello {i}"))
+                time.sleep(0.02)
+            time.sleep(0.3)
+        finally:
+            node.destroy_node()
+            rclpy.try_shutdown(context=ctx)
+        assert procs.interrupt("recorder") == 0, procs.log("recorder")
+    b = open_bag(bag)
+    assert b.counts()["/chatter"] == 20
+    assert b.topics()["/chatter"] == "std_msgs/msg/String"
+    assert [b.decode(m).data for m in b.messages(["/chatter"])][:2] == ["hello 0", "hello 1"]
+
+
 def test_schema_text_is_rosbag2s_msg_concatenation() -> None:
     from msg_bridge.encoding import full_definition, msg_text
 

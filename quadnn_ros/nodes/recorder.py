@@ -10,8 +10,10 @@ receive time for types without a header). Subscriptions are raw: nothing is dese
 Parameters: ``output`` (path), ``topics`` (string array), ``wait_for_publishers`` (topics to
 have matched before the others are subscribed), ``flush_period`` (wall s: a chunk is closed at
 least that often, so a SIGKILL loses at most that much), ``chunk_size`` (bytes),
-``compression`` (``zstd | lz4 | none``), ``queue_depth``, ``parameters_of`` (nodes whose
-parameters are stored), ``wait_for_parameters`` (also hold the gate until they are stored) and
+``compression`` (``zstd | lz4 | none``), ``queue_depth``, ``all_topics`` (also every other
+topic of the graph, as ``ros2 bag record -a``; the graph is polled every 0.2 s; a type that is
+not installed here is skipped with a warning), ``parameters_of`` (nodes whose parameters are
+stored), ``wait_for_parameters`` (also hold the gate until they are stored) and
 ``metadata`` (a YAML mapping stored as the ``quadnn_run`` metadata record). SIGINT/SIGTERM stop
 the recording: the queued messages are drained, then the summary is written and the file
 closed; a second signal skips the drain.
@@ -166,12 +168,17 @@ class Recorder:
         n.declare_parameter("metadata", "", ParameterDescriptor(
             type=ParameterType.PARAMETER_STRING, read_only=True,
             description="YAML mapping stored as the quadnn_run metadata record"))
+        n.declare_parameter("all_topics", False, ParameterDescriptor(
+            type=ParameterType.PARAMETER_BOOL, read_only=True,
+            description="also record every other topic that shows up in the graph (like "
+                        "ros2 bag record -a), subscribed once the gate is open"))
         self.output = Path(n.get_parameter("output").value)
         self.topics = list(n.get_parameter("topics").value)
         self.flush_period = float(n.get_parameter("flush_period").value)
         self.depth = int(n.get_parameter("queue_depth").value)
-        if not self.topics:
-            raise ValueError("parameter 'topics': empty list")
+        self.all_topics = bool(n.get_parameter("all_topics").value)
+        if not self.topics and not self.all_topics:
+            raise ValueError("parameter 'topics': empty list (and all_topics is false)")
         if self.flush_period < 0.0:
             raise ValueError(f"parameter 'flush_period': {self.flush_period} < 0")
         if self.depth < 1:
@@ -196,6 +203,7 @@ class Recorder:
         self.parameters_stored: set[str] = set()
         self._wait_params = bool(n.get_parameter("wait_for_parameters").value)
         self._subs: dict[str, Any] = {}
+        self._skipped: set[str] = set()  # all_topics: types not installed here
         self.counts: dict[str, int] = {}
         self.received = 0
         self._closed = False
@@ -284,7 +292,20 @@ class Recorder:
             self._gate = []
             self._allowed = list(self.topics)
             self._subscribe_allowed()
-        if not self._gate and len(self._subs) == len(self.topics) and \
+        if self.all_topics and not self._gate:
+            for topic, types in self.node.get_topic_names_and_types():
+                if topic in self._subs or topic in self._skipped or not types:
+                    continue
+                try:
+                    self._subscribe(topic, types[0])
+                except (ImportError, AttributeError, ValueError):
+                    self._skipped.add(topic)
+                    self.node.get_logger().warning(
+                        f"not recording {topic}: type {types[0]} is not installed here")
+                    continue
+                self.topics.append(topic)
+                self.node.get_logger().info(f"recording {topic} [{types[0]}] (all_topics)")
+        elif not self._gate and len(self._subs) == len(self.topics) and \
                 len(self.parameters_stored) == len(self._param_clients):
             self._graph_timer.cancel()
 
