@@ -60,9 +60,12 @@ Failsafe (:class:`quadnn_core.failsafe.Failsafe`, run exactly as
 :func:`quadnn_core.sim.simulate` runs it): at every tick it is updated with the tick time, the
 stamp of the newest accepted pose and the number of poses accepted since the previous tick.
 NOMINAL: the law is stepped and its thrust low-passed into the hover thrust (as simulate() does,
-except that a non-finite or clamped thrust is not observed: it says nothing of hover). HOLD (pose
-older than ``failsafe.stale_timeout``): the law is not stepped (adaptation frozen) and the
-failsafe's descent command (zero torque) is sent. DISARMED (older than ``disarm_timeout``): zero
+except that a non-finite or clamped thrust is not observed: it says nothing of hover), and the
+estimate's attitude and the torque sent are recorded for the level hold. HOLD (pose older than
+``failsafe.stale_timeout``): the law is not stepped (adaptation frozen) and the failsafe's
+descent command is sent: level attitude by dead reckoning from the last estimate
+(``failsafe.hold_attitude: level``; ``rate_damp``: zero torque) and ``1 - descent_fraction`` of
+the hover thrust. DISARMED (older than ``disarm_timeout``): zero
 thrust and torque until ``~/reset``, even if poses come back. HOLD ends after
 ``recover_frames`` fresh poses. After a clock jump back the staleness runs from the jump, so a
 stream that does not come back still ends in HOLD and DISARMED. Before the first pose (and after
