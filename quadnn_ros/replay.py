@@ -382,9 +382,10 @@ def play_bag(path: Path | str, *, rate: float = 1.0, topics: Sequence[str] | Non
             pubs[t] = node.create_publisher(cls, t, QoSProfile(
                 history=HistoryPolicy.KEEP_LAST, depth=100, reliability=rel))
         clock_pub = node.create_publisher(Clock, "/clock", 10) if clock else None
+        waited = [*pubs.values(), *([clock_pub] if clock_pub is not None else [])]
         deadline = time.monotonic() + wait_for_subscribers
         while wait_for_subscribers > 0 and time.monotonic() < deadline and \
-                not all(p.get_subscription_count() > 0 for p in pubs.values()):
+                not all(p.get_subscription_count() > 0 for p in waited):
             rclpy.spin_once(node, timeout_sec=0.01)
         t_first = msgs[0].log_time + int(start_offset * 1e9)
         wall0 = time.monotonic()

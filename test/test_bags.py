@@ -257,7 +257,13 @@ def test_playing_a_bag_with_its_clock_drives_the_controller_node(tmp_path: Path)
     """``quadnn replay BAG --topics /mocap/pose --clock`` into a controller started with the
     bag's own parameters (``use_sim_time``): it flies the recorded poses and commands."""
     import yaml
-    from ros_helpers_controller import CONTROLLER_EXE, controller_process, random_domain, rig
+    from ros_helpers_controller import (
+        CONTROLLER_EXE,
+        controller_process,
+        random_domain,
+        rig,
+        wait_until,
+    )
 
     from msg_bridge.bag import open_bag
     from quadnn_ros.replay import recorded_parameters
@@ -271,7 +277,9 @@ def test_playing_a_bag_with_its_clock_drives_the_controller_node(tmp_path: Path)
     domain = random_domain()
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain),
            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    with rig(domain) as r, controller_process(params, domain):
+    with rig(domain) as r, controller_process(params, domain) as proc:
+        # the rig hears the node's commands before the bag starts (discovery takes up to 3 s)
+        wait_until(lambda: r.node.count_publishers("/cmd/wrench") > 0, 20.0, "the node", proc)
         play = subprocess.run(
             [sys.executable, "-m", "quadnn_ros.cli", "replay", str(GOLDEN["nn"]), "--topics",
              "/mocap/pose", "--clock", "--rate", "2", "--wait", "15"],
@@ -282,7 +290,8 @@ def test_playing_a_bag_with_its_clock_drives_the_controller_node(tmp_path: Path)
     # commands on the bag's clock, at up to 45 Hz of it (the clock runs at twice real time in
     # 10 ms steps: a node held up for two periods skips a tick, as any ROS timer does)
     stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in got]
-    assert len(got) > 300 and stamps[-1] <= 10.0 + 1e-6
+    assert stamps[0] <= 1.0 and stamps[-1] <= 10.0 + 1e-6, (stamps[0], stamps[-1])
+    assert len(got) > 300
     rate = (len(stamps) - 1) / (stamps[-1] - stamps[0])
     assert 40.0 <= rate <= 45.5
     assert all(0.0 <= m.wrench.force.z <= 5.452 for m in got)
