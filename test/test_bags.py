@@ -356,8 +356,10 @@ def test_a_live_gain_change_mid_flight_is_recorded_and_replayed_exactly(tmp_path
     answer: dict[str, object] = {}
 
     def tune() -> None:  # in the background: the runner needs the main thread (signals)
-        try:
-            wait_until(lambda: clock["t"] >= 2.0, 90.0, "2 s of flight")
+        try:  # as soon as discovery lets us, 1 s or more into the flight
+            wait_until(lambda: clock["t"] >= 1.0 and client.services_are_ready(), 60.0,
+                       "the flight and the node's parameter services")
+            answer["t"] = clock["t"]
             fut = client.set_parameters([Parameter("gains.k_lambda", value=0.3)])
             wait_until(fut.done, 10.0, "the parameter change")
             answer["ok"] = fut.result().results[0].successful
@@ -367,13 +369,14 @@ def test_a_live_gain_change_mid_flight_is_recorded_and_replayed_exactly(tmp_path
     tuner = threading.Thread(target=tune, daemon=True)
     tuner.start()
     try:
-        run_closed_loop("clelia_mass", tmp_path, duration=6.0, domain=domain)
+        # 20 s of flight (about 8 s wall): room for discovery, which takes up to 3 s here
+        run_closed_loop("clelia_mass", tmp_path, duration=20.0, domain=domain)
         tuner.join(timeout=10.0)
     finally:
         ex.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
-    assert answer.get("ok") is True, answer
+    assert answer.get("ok") is True and float(answer["t"]) < 18.0, answer
     report = check_bag(tmp_path / "flight.mcap")
     assert report.ok, report.text()
     assert any("applying 1 recorded parameter change" in n for n in report.notes)
@@ -389,4 +392,5 @@ def test_a_live_gain_change_mid_flight_is_recorded_and_replayed_exactly(tmp_path
     params = tmp_path / "start.yaml"
     params.write_text(yaml.safe_dump({"quadnn_controller": {"ros__parameters": nest(values)}}))
     stale = check_bag(tmp_path / "flight.mcap", params_file=params)
-    assert not stale.ok and stale.first is not None and stale.first.stamp >= 2.0, stale.text()
+    t_set = float(answer["t"])
+    assert not stale.ok and stale.first is not None and stale.first.stamp >= t_set, stale.text()

@@ -391,7 +391,7 @@ class ControllerNode(Node):
         if self._due is not None:
             self._fallback.cancel()
             self._due = None
-            self._run_tick()
+            self._run_tick(drain=False)  # the queue was just taken
 
     def _drain_poses(self, limit: int) -> None:
         """Take up to ``limit`` queued poses now (also at each tick: the executor may run a
@@ -454,16 +454,17 @@ class ControllerNode(Node):
             self._due = None
             self._run_tick()
 
-    def _run_tick(self) -> None:
+    def _run_tick(self, *, drain: bool = True) -> None:
         wall0 = time.perf_counter()
-        self._drain_poses(POSE_QUEUE_DEPTH)
+        if drain:
+            self._drain_poses(POSE_QUEUE_DEPTH)
         now, t = self._now()
         out = self._loop.tick(t)
+        if out is not None:  # the command first, the bookkeeping after
+            self._publish(now.to_msg(), out)
         if self._loop.last_dt is not None:
             self._periods.add(t, self._loop.last_dt)
         self._log_events()
-        if out is not None:
-            self._publish(now.to_msg(), out)
         self._compute.add(t, time.perf_counter() - wall0)
 
     def _publish(self, stamp: Any, out: TickOutput) -> None:
