@@ -8,7 +8,9 @@ every command:
   arrival here: the law, the guards and the wrench transport;
 - pose age at the tick: from the publish of the newest pose before the tick to the tick (the
   timer phase against the 100 Hz stream, 0-10 ms by construction, plus pose transport);
-  pose-in -> wrench-out is the sum of the two;
+  pose-in -> wrench-out is the sum of the two (both DDS hops and this process's executor
+  included); the node's status also reports the part inside the node (from taking the newest
+  pose a command used to the return of its publish), printed below it;
 - timer jitter: deviation of consecutive wrench stamps from 1/45 s.
 
 Both schedules of the node (``trigger``) are measured, one after the other in one run:
@@ -51,6 +53,7 @@ def measure(trigger: str, seconds: float) -> None:
     os.environ["ROS_DOMAIN_ID"] = domain
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseStamped, WrenchStamped
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
@@ -77,6 +80,19 @@ def measure(trigger: str, seconds: float) -> None:
 
     node.create_subscription(WrenchStamped, "/cmd/wrench", on_wrench,
                              QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    in_node: list[tuple[float, float]] = []  # the node's own (median, p99) over each 1 s
+
+    def on_status(msg: DiagnosticArray) -> None:
+        kv = {v.key: v.value for v in msg.status[0].values} if msg.status else {}
+        try:
+            med, p99 = float(kv["pose_to_command_median_s"]), float(kv["pose_to_command_p99_s"])
+        except (KeyError, ValueError):
+            return
+        if np.isfinite(med) and np.isfinite(p99):
+            with lock:
+                in_node.append((med, p99))
+
+    node.create_subscription(DiagnosticArray, "/quadnn/status", on_status, 10)
     ex = SingleThreadedExecutor()
     ex.add_node(node)
     spin = threading.Thread(target=ex.spin, daemon=True)
@@ -124,6 +140,12 @@ def measure(trigger: str, seconds: float) -> None:
     print(f"tick -> wrench arrival: {q(tick_to_arrival)}")
     print(f"pose age at the tick: {q(pose_age)}")
     print(f"pose-in -> wrench-out: {q(pose_to_out)}")
+    with lock:
+        own = np.array(in_node[4:]) * 1e3  # skip the start-up seconds
+    if len(own):
+        print(f"  of which inside the node (pose taken -> wrench publish returned, node "
+              f"status): median of 1 s medians {np.median(own[:, 0]):.3f} ms, largest 1 s p99 "
+              f"{own[:, 1].max():.3f} ms")
     print(f"commands computed > 3 ms after their newest pose: {np.mean(pose_age > 3.0):.1%}")
     jit = np.abs(jitter)
     print(f"45 Hz timer jitter |dt - 1/45|: {q(jit)}, max {jit.max():.3f} ms")

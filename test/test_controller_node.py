@@ -100,7 +100,11 @@ def test_pose_trigger_computes_each_command_on_a_fresh_pose_at_45_hz(flying: Any
     # a timer-driven command waits 0-10 ms for its tick (about 30 % within 3 ms); these
     # follow their pose by the transport and compute time
     assert np.mean(age_ms < 3.0) >= 0.7
-    assert next_status(r, publishing="true")["trigger"] == "pose"
+    v = next_status(r, publishing="true")
+    assert v["trigger"] == "pose"
+    # the node's own part of it: from taking the pose to the return of the wrench publish
+    assert 0.0 < float(v["pose_to_command_median_s"]) <= float(v["pose_to_command_p99_s"])
+    assert float(v["pose_to_command_median_s"]) < 0.005
 
 
 def test_hover_commands_at_45_hz_with_hover_thrust_and_full_status(flying: Any) -> None:

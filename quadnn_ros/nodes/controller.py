@@ -216,6 +216,13 @@ class Window:
     def max(self) -> float:
         return max(v for _, v in self._items) if self._items else math.nan
 
+    def quantile(self, q: float) -> float:
+        """The ``q`` quantile (nearest rank) of the window's values; NaN if empty."""
+        if not self._items:
+            return math.nan
+        vals = sorted(v for _, v in self._items)
+        return vals[min(len(vals) - 1, max(0, math.ceil(q * len(vals)) - 1))]
+
 
 class ControllerNode(Node):
     """``quadnn_controller``; raises :class:`ConfigError` from the constructor on a bad config."""
@@ -238,6 +245,11 @@ class ControllerNode(Node):
         self._pose_rx = Window()
         self._periods = Window()
         self._compute = Window()
+        # pose-in -> wrench-out inside the node: from taking the newest pose a command used to
+        # the return of its publish (wall s; includes the wait for the tick with trigger timer)
+        self._pose_to_cmd = Window()
+        self._newest_pose_wall: float | None = None
+        self._pose_since_tick = False
         self._last_log: dict[str, tuple[float, int]] = {}
         if s.node.stale_timeout != STALE_DEFAULT:
             self.get_logger().warning("stale_timeout is deprecated: set failsafe.stale_timeout "
@@ -265,6 +277,7 @@ class ControllerNode(Node):
         # the recorded /parameter_events by it)
         self._config_version = 0
         self._tick_msg = TimeReference(source=f"{NODE_NAME} config 0")
+        self._wrench_out = 0.0  # wall time the last wrench publish returned
         self._newest_pose_stamp: Any = None  # header.stamp (Time) of the newest accepted pose
         self._srv_reset = self.create_service(Trigger, "~/reset", self._on_reset)
         self._srv_adapt = self.create_service(SetBool, "~/set_adaptation", self._on_set_adaptation)
@@ -404,12 +417,15 @@ class ControllerNode(Node):
             self._take_pose(taken[0])
 
     def _take_pose(self, msg: PoseStamped) -> None:
+        wall = time.perf_counter()
         now = self._now()[1]
         stamp, p, q = pose_from_msg(msg, ned=self._settings.node.mocap_is_ned)
         outcome = self._loop.on_pose(now, stamp, p, q)
         if outcome.accepted:
             self._pose_rx.add(now)
             self._newest_pose_stamp = msg.header.stamp
+            self._newest_pose_wall = wall
+            self._pose_since_tick = True
         self._log_events()
 
     def _log_events(self) -> None:
@@ -462,6 +478,9 @@ class ControllerNode(Node):
         out = self._loop.tick(t)
         if out is not None:  # the command first, the bookkeeping after
             self._publish(now.to_msg(), out)
+            if self._pose_since_tick and self._newest_pose_wall is not None:  # a fresh pose
+                self._pose_to_cmd.add(t, self._wrench_out - self._newest_pose_wall)
+        self._pose_since_tick = False
         if self._loop.last_dt is not None:
             self._periods.add(t, self._loop.last_dt)
         self._log_events()
@@ -472,6 +491,7 @@ class ControllerNode(Node):
         wrench = wrench_to_msg(out.t, out.command)
         wrench.header.stamp = stamp
         self._pub_wrench.publish(wrench)
+        self._wrench_out = time.perf_counter()
         if out.reference is not None:
             msg = reference_to_msg(out.t, out.reference)
             msg.header.stamp = stamp
@@ -494,7 +514,7 @@ class ControllerNode(Node):
         self._pub_status.publish(msg)
 
     def _status(self, t: float) -> DiagnosticStatus:
-        for w in (self._pose_rx, self._periods, self._compute):
+        for w in (self._pose_rx, self._periods, self._compute, self._pose_to_cmd):
             w.prune(t)
         lp = self._loop
         est = lp.estimator.state
@@ -539,6 +559,8 @@ class ControllerNode(Node):
             "loop_period_max_s": self._periods.max(),
             "compute_time_mean_s": self._compute.mean(),
             "compute_time_max_s": self._compute.max(),
+            "pose_to_command_median_s": self._pose_to_cmd.quantile(0.5),
+            "pose_to_command_p99_s": self._pose_to_cmd.quantile(0.99),
             "ticks_bad_dt": lp.n_bad_dt,
             "commands_published": lp.n_commands,
             "theta_norms": list(last.theta_norms),
