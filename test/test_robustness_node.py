@@ -133,10 +133,10 @@ def test_stale_mocap_holds_within_a_tick_then_disarms_and_stays_disarmed_until_r
         # the level hold dead-reckons from the last estimate: level and still here, so its
         # torque is ~0 and its thrust the descent fraction of hover (no tilt to make up for)
         assert m.wrench.force.z == pytest.approx(0.97 * float(v["failsafe.hover_thrust_n"]),
-                                                 rel=1e-3)
+                                                 rel=1e-5)  # the status prints 6 digits
         assert 0.9 * HOVER < m.wrench.force.z < HOVER
         t = m.wrench.torque
-        assert max(abs(t.x), abs(t.y), abs(t.z)) <= 1e-3
+        assert max(abs(t.x), abs(t.y), abs(t.z)) <= 1e-6
     # when the pose age passes disarm_timeout: DISARMED within a tick, zero thrust
     v = status_where(r, timeout=15.0, **{"failsafe.mode": "disarmed"})
     t_dis = float(v["failsafe.last_transition_s"])
