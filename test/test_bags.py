@@ -394,3 +394,43 @@ def test_a_live_gain_change_mid_flight_is_recorded_and_replayed_exactly(tmp_path
     stale = check_bag(tmp_path / "flight.mcap", params_file=params)
     t_set = float(answer["t"])
     assert not stale.ok and stale.first is not None and stale.first.stamp >= t_set, stale.text()
+
+
+@pytest.mark.ros
+@pytest.mark.slow
+@pytest.mark.parametrize("trigger", ["timer", "pose"])
+def test_a_real_time_flight_replays_exactly(tmp_path: Path, trigger: str) -> None:
+    """The sim in real time (wall-paced, frames when they are due), the controller on either
+    schedule: the bag's /quadnn/tick says which poses each command had, so --check is exact
+    here too, not only for lockstep bags."""
+    import random
+    import signal
+
+    from quadnn_ros.closed_loop import LoopFiles, node_command, ros_env, write_params_files
+    from quadnn_ros.config import load_scenario, resolve_run
+    from quadnn_ros.replay import check_bag
+
+    run = resolve_run(load_scenario("clelia_mass"), sim_overrides={"duration": 5.0})
+    files = LoopFiles(tmp_path)
+    write_params_files(run, files, controller="nn", seed=0)
+    env = ros_env(random.SystemRandom().randint(100, 200))
+    extra = {"controller": ["-p", f"trigger:={trigger}"], "sim": ["-p", "mode:=realtime"]}
+    procs: dict[str, subprocess.Popen[bytes]] = {}
+    try:
+        for name, f in (("controller", files.controller_yaml),
+                        ("recorder", files.recorder_yaml), ("sim", files.sim_yaml)):
+            log = (tmp_path / f"{name}.log").open("wb")
+            procs[name] = subprocess.Popen([*node_command(name, f), *extra.get(name, [])],
+                                           env=env, stdout=log, stderr=subprocess.STDOUT)
+        assert procs["sim"].wait(timeout=120) == 0, (tmp_path / "sim.log").read_text()
+        for name in ("controller", "recorder"):
+            procs[name].send_signal(signal.SIGINT)
+        assert procs["recorder"].wait(timeout=30) == 0, (tmp_path / "recorder.log").read_text()
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    report = check_bag(files.bag)
+    print("\n" + report.text())
+    assert report.ok and report.compared > 180, report.text()  # about 45 Hz for 5 s
