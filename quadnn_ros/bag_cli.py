@@ -9,6 +9,8 @@
 - ``quadnn metrics BAG [--json FILE]``: the metrics JSON of ``quadnn sim --json``.
 - ``quadnn bag info BAG`` / ``quadnn bag recover BAG OUT``: topics, counts, metadata and
   damage; rewrite the intact part of a damaged bag as a complete one.
+- ``quadnn bag params BAG [OUT.yaml]``: the controller's recorded parameters as a
+  ``--params-file`` (fly the same configuration again).
 
 A bad bag (missing, not MCAP, truncated, corrupt, without the topic needed, undecodable type)
 prints one ``quadnn: error: FILE: [topic T: ]problem`` line and exits 2.
@@ -77,6 +79,16 @@ def cmd_bag(args: argparse.Namespace) -> int:
     if args.action == "info":
         print(describe(open_bag(args.bag, tolerant=True)))
         return 0
+    if args.action == "params":
+        from quadnn_ros.replay import params_yaml
+
+        text = params_yaml(open_bag(args.bag))
+        if args.out is None:
+            print(text, end="")
+        else:
+            args.out.write_text(text)
+            print(f"wrote {args.out}")
+        return 0
     if args.out is None:
         print("quadnn: error: bag recover needs OUT", file=sys.stderr)
         return 2
@@ -130,8 +142,10 @@ def add_bag_parsers(sub: Any) -> None:
     m.add_argument("--json", help="also write it here")
     m.add_argument("--ss-start", type=float, default=None)
     m.set_defaults(func=cmd_metrics)
-    b = sub.add_parser("bag", help="inspect or recover a bag")
-    b.add_argument("action", choices=("info", "recover"))
+    b = sub.add_parser("bag", help="inspect or recover a bag, or export its controller "
+                                   "parameters")
+    b.add_argument("action", choices=("info", "recover", "params"))
     b.add_argument("bag", type=Path)
-    b.add_argument("out", type=Path, nargs="?", default=None, help="recover: output file")
+    b.add_argument("out", type=Path, nargs="?", default=None,
+                   help="recover: output bag (required); params: params file (default stdout)")
     b.set_defaults(func=cmd_bag)

@@ -92,6 +92,19 @@ def recorded_parameters(bag: Bag, node: str = CONTROLLER_NODE) -> tuple[dict[str
     return values, stamp
 
 
+def params_yaml(bag: Bag, node: str = CONTROLLER_NODE) -> str:
+    """The parameters stored for ``node`` as a ROS 2 ``--params-file`` (``quadnn bag params``):
+    start the node with exactly the configuration the bag was flown with (rclpy's own
+    ``start_type_description_service`` and ``qos_overrides.*`` are left out)."""
+    from quadnn_ros.settings import ROS_OWN_PARAMETERS, nest
+
+    values, _ = recorded_parameters(bag, node)
+    keep = {k: v for k, v in values.items()
+            if not k.startswith("qos_overrides.") and
+            (k not in ROS_OWN_PARAMETERS or k == "use_sim_time")}
+    return yaml.safe_dump({node.lstrip("/"): {"ros__parameters": nest(keep)}}, sort_keys=False)
+
+
 def params_file_values(path: Path, node: str = NODE_NAME) -> dict[str, Any]:
     """The flat parameters of ``node`` in a ROS 2 ``--params-file``."""
     from quadnn_ros.config import read_yaml
@@ -408,5 +421,5 @@ def play_bag(path: Path | str, *, rate: float = 1.0, topics: Sequence[str] | Non
     return stats
 
 
-__all__ = ["CheckReport", "Mismatch", "check_bag", "parse_overrides", "play_bag",
+__all__ = ["CheckReport", "Mismatch", "check_bag", "params_yaml", "parse_overrides", "play_bag",
            "recorded_parameters"]

@@ -256,7 +256,6 @@ def test_recover_rewrites_a_truncated_bag_that_every_reader_opens(
 def test_playing_a_bag_with_its_clock_drives_the_controller_node(tmp_path: Path) -> None:
     """``quadnn replay BAG --topics /mocap/pose --clock`` into a controller started with the
     bag's own parameters (``use_sim_time``): it flies the recorded poses and commands."""
-    import yaml
     from ros_helpers_controller import (
         CONTROLLER_EXE,
         controller_process,
@@ -265,15 +264,10 @@ def test_playing_a_bag_with_its_clock_drives_the_controller_node(tmp_path: Path)
         wait_until,
     )
 
-    from msg_bridge.bag import open_bag
-    from quadnn_ros.replay import recorded_parameters
-    from quadnn_ros.settings import nest
-
     if not CONTROLLER_EXE.exists():
         pytest.skip("controller script not installed")
-    values, _ = recorded_parameters(open_bag(GOLDEN["nn"]))
     params = tmp_path / "from_bag.yaml"
-    params.write_text(yaml.safe_dump({"quadnn_controller": {"ros__parameters": nest(values)}}))
+    assert quadnn("bag", "params", GOLDEN["nn"], params) == 0  # the flight's own parameters
     domain = random_domain()
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain),
            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
@@ -382,15 +376,11 @@ def test_a_live_gain_change_mid_flight_is_recorded_and_replayed_exactly(tmp_path
     assert any("applying 1 recorded parameter change" in n for n in report.notes)
     # ... while the same start parameters without the recorded change (a params file: the
     # events are not applied) match up to the change and depart after it
-    import yaml
-
     from msg_bridge.bag import open_bag
-    from quadnn_ros.replay import recorded_parameters
-    from quadnn_ros.settings import nest
+    from quadnn_ros.replay import params_yaml
 
-    values, _ = recorded_parameters(open_bag(tmp_path / "flight.mcap"))
     params = tmp_path / "start.yaml"
-    params.write_text(yaml.safe_dump({"quadnn_controller": {"ros__parameters": nest(values)}}))
+    params.write_text(params_yaml(open_bag(tmp_path / "flight.mcap")))
     stale = check_bag(tmp_path / "flight.mcap", params_file=params)
     t_set = float(answer["t"])
     assert not stale.ok and stale.first is not None and stale.first.stamp >= t_set, stale.text()
