@@ -181,23 +181,21 @@ def test_a_missing_or_foreign_file_is_refused(content: bytes | None, expected: s
     assert expected in error_line(capsys)
 
 
-def test_a_bag_without_the_pose_topic_names_the_topic(tmp_path: Path,
-                                                      capsys: pytest.CaptureFixture[str]) -> None:
-    from msg_bridge.bag import open_bag
-    from quadnn_ros.replay import recorded_parameters  # noqa: F401  (the check needs params)
-
-    src = open_bag(GOLDEN["nn"])
-    bag = tmp_path / "nopose.mcap"
+def _copy_without(src_path: Path, dst: Path, *drop: str) -> None:
+    """``src_path`` rewritten without the topics ``drop`` (metadata kept)."""
     from mcap.writer import Writer
 
-    with bag.open("wb") as f:
+    from msg_bridge.bag import open_bag
+
+    src = open_bag(src_path)
+    with dst.open("wb") as f:
         w = Writer(f)
         w.start(profile="ros2", library="test")
         for name, meta in src.metadata.items():
             w.add_metadata(name, meta)
-        ids = {}
+        ids: dict[str, int] = {}
         for m in src.messages():
-            if m.topic == "/mocap/pose":
+            if m.topic in drop:
                 continue
             if m.topic not in ids:
                 ch = next(c for c in src.channels.values() if c.topic == m.topic)
@@ -206,9 +204,32 @@ def test_a_bag_without_the_pose_topic_names_the_topic(tmp_path: Path,
                     m.topic, "cdr", w.register_schema(sch.name, sch.encoding, sch.data))
             w.add_message(ids[m.topic], m.log_time, m.data, m.publish_time, m.sequence)
         w.finish()
+
+
+def test_a_bag_without_the_pose_topic_names_the_topic(tmp_path: Path,
+                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    bag = tmp_path / "nopose.mcap"
+    _copy_without(GOLDEN["nn"], bag, "/mocap/pose")
     assert quadnn("replay", bag, "--check") == 2
     line = error_line(capsys)
     assert str(bag) in line and "topic /mocap/pose" in line and "no messages" in line
+
+
+def test_a_flight_without_ground_truth_is_measured_from_the_mocap(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A real flight has no /sim/ground_truth: the state comes from the poses through the
+    node's estimator, and the metrics agree with the truth to the mocap's noise."""
+    bag = tmp_path / "real.mcap"
+    _copy_without(GOLDEN["nn"], bag, "/sim/ground_truth", "/sim/disturbance")
+    assert quadnn("metrics", bag, "--ss-start", "5") == 0
+    mocap = json.loads(capsys.readouterr().out)
+    assert quadnn("metrics", GOLDEN["nn"], "--ss-start", "5") == 0
+    truth = json.loads(capsys.readouterr().out)
+    assert mocap["bag"]["state_source"] == "mocap (estimator)"
+    assert truth["bag"]["state_source"] == "ground truth"
+    assert mocap["ss_mean_err_m"] == pytest.approx(truth["ss_mean_err_m"], abs=0.002)
+    assert mocap["d_hat_corr_xyz"] == [None, None, None]  # no true disturbance to compare with
+    assert quadnn("plot", bag, "--out", tmp_path / "real.png") == 0
 
 
 def test_a_type_that_cannot_be_decoded_names_topic_and_type(
