@@ -20,6 +20,11 @@ from typing import BinaryIO
 
 from mcap.writer import CompressionType, Writer
 
+#: Metadata records quadnn writes: ``ros_parameters:<node>`` (a node's parameters, see the
+#: recorder) and ``quadnn_run`` (the run's description).
+PARAMETERS_RECORD = "ros_parameters:"
+RUN_RECORD = "quadnn_run"
+
 #: Chunk compressions by name.
 COMPRESSIONS = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
                 "none": CompressionType.NONE}
@@ -173,5 +178,5 @@ class BagWriter:
         self.writer.finish()  # type: ignore[no-untyped-call]
 
 
-__all__ = ["COMPRESSIONS", "BagWriter", "full_definition", "header_stamp_ns", "msg_dependencies",
-           "msg_text", "share_dirs"]
+__all__ = ["COMPRESSIONS", "PARAMETERS_RECORD", "RUN_RECORD", "BagWriter", "full_definition",
+           "header_stamp_ns", "msg_dependencies", "msg_text", "share_dirs"]

@@ -30,12 +30,12 @@ import numpy as np
 import yaml
 
 from msg_bridge.bag import Bag, BagError, open_bag
+from msg_bridge.encoding import RUN_RECORD
 from quadnn_core.sim import ExitStatus, SimLog
 
 POSE, WRENCH, REFERENCE = "/mocap/pose", "/cmd/wrench", "/quadnn/reference"
 TRUTH, D_TRUE, D_HAT, STATUS = ("/sim/ground_truth", "/sim/disturbance",
                                 "/quadnn/disturbance_estimate", "/quadnn/status")
-RUN_RECORD = "quadnn_run"
 
 
 def _ns(stamp: Any) -> int:

@@ -50,6 +50,7 @@ from typing import Any
 import yaml
 
 from msg_bridge.bag import Bag, BagError, BagMessage, open_bag
+from msg_bridge.encoding import PARAMETERS_RECORD
 from quadnn_core.config import ConfigError, flatten
 from quadnn_ros.loop import ControlLoop, TickOutput
 from quadnn_ros.settings import (
@@ -58,11 +59,11 @@ from quadnn_ros.settings import (
     all_specs,
     block_names,
     estimator_names,
+    plain,
     settings_from_values,
     structural_names,
 )
 
-PARAMETERS_RECORD = "ros_parameters:"
 CONTROLLER_NODE = f"/{NODE_NAME}"
 WRENCH_FIELDS = ("force.x", "force.y", "force.z", "torque.x", "torque.y", "torque.z")
 ATOL, RTOL = 1e-9, 1e-9
@@ -160,8 +161,7 @@ def _param_events(bag: Bag, node: str) -> list[tuple[int, dict[str, Any]]]:
                    for p in (*ev.new_parameters, *ev.changed_parameters)}
         if changed:
             stamp = int(ev.stamp.sec) * 1_000_000_000 + int(ev.stamp.nanosec)
-            out.append((stamp, {k: v if isinstance(v, bool | int | float | str) else list(v)
-                                for k, v in changed.items()}))
+            out.append((stamp, {k: plain(v) for k, v in changed.items()}))
     return out
 
 

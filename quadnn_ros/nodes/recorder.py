@@ -51,10 +51,13 @@ from rclpy.signals import SignalHandlerOptions
 from msg_bridge.bag import message_class
 from msg_bridge.encoding import (
     COMPRESSIONS,
+    PARAMETERS_RECORD,
+    RUN_RECORD,
     BagWriter,
     header_stamp_ns,
     share_dirs,
 )
+from quadnn_ros.settings import plain
 
 NODE_NAME = "quadnn_recorder"
 
@@ -76,9 +79,6 @@ QUADNN_TOPICS: dict[str, str] = {
 #: recorded reliably. Everything else is subscribed best-effort, which matches any publisher.
 RELIABLE_TOPICS = frozenset({"/cmd/wrench", "/sim/ground_truth", "/sim/disturbance", "/clock",
                              "/parameter_events", "/quadnn/tick"})
-#: Metadata record names.
-PARAMETERS_RECORD = "ros_parameters:"
-RUN_RECORD = "quadnn_run"
 
 def has_header(cls: Any) -> bool:
     """Whether the first field of the message is a ``std_msgs/Header``."""
@@ -116,12 +116,6 @@ def run_metadata(text: str) -> dict[str, str]:
                          f"{type(doc).__name__}")
     return {str(k): v if isinstance(v, str) else json.dumps(v)
             for k, v in doc.items()}
-
-
-def _plain(value: Any) -> Any:
-    """rclpy parameter values (``array.array``) -> YAML-safe Python values."""
-    return value if value is None or isinstance(value, bool | int | float | str) else \
-        [_plain(v) for v in value]
 
 
 # -- the node ----------------------------------------------------------------------------------
@@ -266,7 +260,7 @@ class Recorder:
                 self._params_pending[name] = ("get", names, client.get_parameters(names))
                 continue
             del self._params_pending[name]
-            values = {k: _plain(parameter_value_to_python(v))
+            values = {k: plain(parameter_value_to_python(v))
                       for k, v in zip(names, answer.values, strict=True)}
             self.writer.add_metadata(f"{PARAMETERS_RECORD}{name}", {
                 "parameters": yaml.safe_dump(values, sort_keys=True),
