@@ -37,7 +37,7 @@ setup(
             "controller = quadnn_ros.nodes.controller:main",
             "sim = quadnn_ros.nodes.sim:main",
             "recorder = quadnn_ros.nodes.recorder:main",
-            "replay = quadnn_ros.bag_cli:replay_main",
+            "replay = quadnn_ros.cli:replay_main",
         ],
     },
 )

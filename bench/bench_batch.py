@@ -30,8 +30,8 @@ import numpy as np
 
 from quadnn_core.sim.batch import BatchRun, check_run, simulate_batch
 from quadnn_core.trajectories import make_trajectory
-from quadnn_ros.config import deep_merge, load_scenario, resolve_run
-from quadnn_ros.sweep import controller_config
+from quadnn_tools.params_files import deep_merge, load_scenario, resolve_run
+from quadnn_tools.sweep import controller_config
 
 
 def loadavg() -> str:

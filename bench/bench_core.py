@@ -18,7 +18,7 @@ from quadnn_core.controllers.registry import make_controller
 from quadnn_core.so3 import expm_so3
 from quadnn_core.trajectories import Clelia
 from quadnn_core.types import VehicleState
-from quadnn_ros.cli import run_scenario
+from quadnn_tools.cli import run_scenario
 
 
 def bench_step(repeats: int = 15, number: int = 2000) -> dict[str, float]:

@@ -22,7 +22,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from quadnn_ros.cli import main as quadnn
+from quadnn_tools.cli import main as quadnn
 
 
 def main() -> None:

@@ -12,7 +12,8 @@ import argparse
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
-from quadnn_ros.cli import metrics_of, run_scenario
+from quadnn_core.metrics import metrics_of
+from quadnn_tools.cli import run_scenario
 
 CASES: list[tuple[str, list[str], str]] = [
     ("none", [], "nn"),

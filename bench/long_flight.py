@@ -12,7 +12,7 @@ import time
 import numpy as np
 
 from quadnn_core.metrics import window_mean_error
-from quadnn_ros.cli import run_scenario
+from quadnn_tools.cli import run_scenario
 
 
 def main() -> None:

@@ -16,10 +16,10 @@ import numpy as np
 
 from quadnn_core.airframe import Airframe
 from quadnn_core.controllers.registry import make_controller
+from quadnn_core.metrics import metrics_of
 from quadnn_core.sim import simulate
 from quadnn_core.trajectories import make_trajectory
-from quadnn_ros.cli import metrics_of
-from quadnn_ros.config import deep_merge, load_scenario, resolve_run
+from quadnn_tools.params_files import deep_merge, load_scenario, resolve_run
 
 VARIANTS = [
     "{}",

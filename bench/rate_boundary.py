@@ -20,7 +20,7 @@ from quadnn_core.controllers.registry import make_controller
 from quadnn_core.metrics import tracking_metrics
 from quadnn_core.sim import ExitStatus, simulate
 from quadnn_core.trajectories import make_trajectory
-from quadnn_ros.config import deep_merge, load_scenario, resolve_run
+from quadnn_tools.params_files import deep_merge, load_scenario, resolve_run
 
 
 def fly(case: dict[str, Any]) -> dict[str, Any]:

@@ -166,6 +166,13 @@ class BagWriter:
                                 sequence=self.counts[topic])
         self.counts[topic] += 1
 
+    def write_message(self, topic: str, type_name: str, msg: object, log_time: int,
+                      publish_time: int | None = None) -> None:
+        """:meth:`write` of a generated message object, serialised to CDR with rclpy."""
+        from rclpy.serialization import serialize_message
+
+        self.write(topic, type_name, serialize_message(msg), log_time, publish_time)
+
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         self.writer.add_metadata(name, data)
 

@@ -7,6 +7,8 @@ REP-103 ENU/FLU unless ``ned=True`` says the other side already speaks the core'
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped, Vector3Stamped, WrenchStamped
@@ -134,3 +136,10 @@ def odometry_from_msg(msg: Odometry) -> tuple[float, VehicleState]:
     v = R @ frames.body_vec(np.array([lin.x, lin.y, lin.z], dtype=np.float64))
     Om = frames.body_vec(np.array([ang.x, ang.y, ang.z], dtype=np.float64))
     return t, VehicleState(p, v, R, Om)
+
+
+def parameter_value(value_msg: Any) -> Any:
+    """A ``rcl_interfaces/ParameterValue`` as the Python value rclpy gives (lists for arrays)."""
+    from rclpy.parameter import parameter_value_to_python
+
+    return parameter_value_to_python(value_msg)

@@ -13,6 +13,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from quadnn_core.sim.log import ExitStatus, SimLog
+
 FloatArray = NDArray[np.float64]
 
 SS_START_S = 30.0
@@ -112,3 +114,41 @@ def disturbance_correlation(
         if den > 0.0:
             out[i] = float(x @ y) / den
     return out
+
+
+def metrics_of(log: SimLog, scenario_metrics: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The metrics JSON of one run (keys documented in the README).
+
+    ``scenario_metrics`` is a scenario's ``metrics:`` block: ``ss_start`` (s, default 30),
+    ``windows: {name: [t0, t1]}`` adding ``{name}_ss_mean_err_m`` for each window, and
+    ``altitude_bias_window: [t0, t1]`` adding ``alt_bias_m`` (mean height above the reference,
+    m; positive = flying high).
+    """
+    sm = scenario_metrics or {}
+    diverged = log.status is not ExitStatus.COMPLETED
+    m = tracking_metrics(log.t, log.p, log.p_d, ss_start=float(sm.get("ss_start", 30.0)),
+                         diverged=diverged)
+    for name, (t0, t1) in (sm.get("windows") or {}).items():
+        e = window_mean_error(log.t, log.p, log.p_d, float(t0), float(t1))
+        m[f"{name}_ss_mean_err_m"] = None if diverged or not np.isfinite(e) else e
+    if "altitude_bias_window" in sm:
+        t0, t1 = (float(x) for x in sm["altitude_bias_window"])
+        w = (log.t >= t0) & (log.t < t1)
+        # height above the reference: -(z - z_d) in NED
+        m["alt_bias_m"] = float(-(log.p[w, 2] - log.p_d[w, 2]).mean()) if w.any() else None
+    corr = disturbance_correlation(log.t, log.d_hat, log.d_true)
+    m["d_hat_corr_xyz"] = [None if not np.isfinite(c) else float(c) for c in corr]
+    dt = float(np.median(np.diff(log.t))) if len(log.t) > 1 else 0.0
+    m["saturation_time_s"] = float(log.saturated.sum() * dt)
+    m["max_theta_norm"] = float(log.theta_norms.max()) if len(log.t) else 0.0
+    m["status"] = log.status.value
+    m.update({k: v for k, v in log.meta.items() if k in ("scenario", "seed", "controller")})
+    m["rejections"] = log.meta.get("estimator_rejections", {})
+    transitions = log.meta.get("failsafe_transitions", [])
+    m["failsafe_transitions"] = transitions
+    holds = [tr[0] for tr in transitions if tr[2] == "hold"]
+    m["failsafe_at_s"] = holds[0] if holds else None
+    t_fault = log.meta.get("first_fault_s")
+    after = log.t >= float(t_fault) if t_fault is not None else np.zeros(len(log.t), dtype=bool)
+    m["max_err_after_fault_m"] = float(log.error_norm[after].max()) if after.any() else None
+    return m

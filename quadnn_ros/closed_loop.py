@@ -1,9 +1,9 @@
 """The ROS closed loop: controller, sim and recorder as separate processes, then the metrics.
 
 ``python -m quadnn_ros.closed_loop --scenario clelia_mass --duration 60 --out DIR`` resolves the
-scenario with :mod:`quadnn_ros.config` into one params file per node (written into ``DIR``),
-starts ``controller``, ``recorder`` and ``sim`` (the installed console scripts; ``python -m
-quadnn_ros.nodes.X`` without them) on a random ``ROS_DOMAIN_ID`` in 100-200 with localhost
+scenario with :mod:`quadnn_tools.params_files` into one params file per node (written into
+``DIR``), starts ``controller``, ``recorder`` and ``sim`` (the installed console scripts; ``python
+-m quadnn_ros.nodes.X`` without them) on a random ``ROS_DOMAIN_ID`` in 100-200 with localhost
 discovery, waits for the sim (lockstep: it ends the run by itself), stops the recorder and the
 controller with SIGINT (then SIGTERM, then SIGKILL), reads the bag back and writes:
 
@@ -45,7 +45,13 @@ from quadnn_core.controllers.nn_config import VehicleModel
 from quadnn_core.controllers.registry import CONTROLLERS, make_controller
 from quadnn_core.sim import ExitStatus, SimLog
 from quadnn_core.trajectories import TRAJECTORIES
-from quadnn_ros.config import CONTROLLER_NODE, SIM_NODE, RunConfig, load_scenario, resolve_run
+from quadnn_tools.params_files import (
+    CONTROLLER_NODE,
+    SIM_NODE,
+    RunConfig,
+    load_scenario,
+    resolve_run,
+)
 
 RECORDER_NODE = "quadnn_recorder"
 CONTROLLER_TOPICS = ("/cmd/wrench", "/quadnn/reference", "/quadnn/disturbance_estimate",
@@ -245,15 +251,15 @@ def _terminate_as_interrupt() -> Iterator[None]:
 
 def read_flight(bag: Path) -> tuple[SimLog, dict[str, int]]:
     """The run as a :class:`SimLog` (NED) from the recorded bag, and the message count per
-    topic (:func:`quadnn_ros.flight_bag.read_flight`: one row per command with ground truth)."""
-    from quadnn_ros.flight_bag import read_flight as read
+    topic (:func:`quadnn_tools.flight_bag.read_flight`: one row per command with ground truth)."""
+    from quadnn_tools.flight_bag import read_flight as read
 
     return read(bag)
 
 
 def plot_flight(log: SimLog, path: Path, *, title: str = "", ss_start: float = 30.0) -> None:
-    """The paper's Fig. 5 of the run (:func:`quadnn_ros.flight_bag.plot_fig5`)."""
-    from quadnn_ros.flight_bag import plot_fig5
+    """The paper's Fig. 5 of the run (:func:`quadnn_tools.flight_bag.plot_fig5`)."""
+    from quadnn_tools.flight_bag import plot_fig5
 
     plot_fig5(log, path, title=title, ss_start=ss_start)
 
@@ -263,7 +269,7 @@ def plot_flight(log: SimLog, path: Path, *, title: str = "", ss_start: float = 3
 def flight_metrics(log: SimLog, run: RunConfig, sim_summary: dict[str, Any], *,
                    ss_start: float | None = None) -> dict[str, Any]:
     """``quadnn sim --json``'s metrics of a recorded flight."""
-    from quadnn_ros.cli import metrics_of
+    from quadnn_core.metrics import metrics_of
 
     sm = dict(run.scenario.metrics)
     if ss_start is not None:

@@ -31,7 +31,7 @@ def regenerate(out: Path, *, duration: float = GOLDEN_DURATION,
                controllers: tuple[str, ...] = CONTROLLERS) -> list[Path]:
     """Fly, check and copy one golden bag per controller; returns the files written."""
     from quadnn_ros.closed_loop import run_closed_loop
-    from quadnn_ros.replay import check_bag
+    from quadnn_tools.replay import check_bag
 
     out.mkdir(parents=True, exist_ok=True)
     written = []

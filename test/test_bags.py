@@ -3,7 +3,7 @@
 The golden bags of ``test/data/`` are real closed-loop flights (``make golden``,
 :mod:`quadnn_ros.golden`): controller, sim and recorder over DDS, ``clelia_mass`` for 10 s, one
 per controller. ``quadnn replay --check`` recomputes every recorded command from the recorded
-poses and parameters with the node's own code (:class:`quadnn_ros.loop.ControlLoop`).
+poses and parameters with the node's own code (:class:`quadnn_core.control.stack.ControlLoop`).
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ GOLDEN = {c: DATA / f"golden_{c}.mcap" for c in CONTROLLERS}
 
 
 def quadnn(*args: str) -> int:
-    from quadnn_ros.cli import main
+    from quadnn_tools.cli import main
 
     return main([str(a) for a in args])
 
@@ -91,8 +91,8 @@ def test_every_reader_reads_the_golden_bags_message_for_message() -> None:
 
 def test_golden_bags_store_the_controller_parameters_and_the_run() -> None:
     from msg_bridge.bag import open_bag
-    from quadnn_ros.flight_bag import run_description
-    from quadnn_ros.replay import recorded_parameters
+    from quadnn_tools.flight_bag import run_description
+    from quadnn_tools.replay import recorded_parameters
 
     for controller, path in GOLDEN.items():
         bag = open_bag(path)
@@ -110,7 +110,8 @@ def test_quadnn_plot_writes_fig5_from_a_golden_bag(tmp_path: Path) -> None:
 
 def test_quadnn_metrics_of_a_bag_has_the_keys_of_quadnn_sim(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from quadnn_ros.cli import metrics_of, run_scenario
+    from quadnn_core.metrics import metrics_of
+    from quadnn_tools.cli import run_scenario
 
     assert quadnn("metrics", GOLDEN["nn"], "--ss-start", "5", "--json", tmp_path / "m.json") == 0
     m = json.loads((tmp_path / "m.json").read_text())
@@ -327,7 +328,8 @@ def test_quadnn_sim_mcap_writes_a_bag_the_bag_tools_and_other_readers_read(
     capsys.readouterr()
     assert quadnn("metrics", bag, "--ss-start", "4") == 0
     from_bag = json.loads(capsys.readouterr().out)
-    from quadnn_ros.cli import metrics_of, run_scenario
+    from quadnn_core.metrics import metrics_of
+    from quadnn_tools.cli import run_scenario
 
     log, _ = run_scenario("hover", "nn", 0, duration=8.0)
     direct = metrics_of(log, {"ss_start": 4.0})
@@ -354,7 +356,7 @@ def test_a_live_gain_change_mid_flight_is_recorded_and_replayed_exactly(tmp_path
     from rosgraph_msgs.msg import Clock
 
     from quadnn_ros.closed_loop import run_closed_loop
-    from quadnn_ros.replay import check_bag
+    from quadnn_tools.replay import check_bag
 
     domain = random_domain()
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -398,7 +400,7 @@ def test_a_live_gain_change_mid_flight_is_recorded_and_replayed_exactly(tmp_path
     # ... while the same start parameters without the recorded change (a params file: the
     # events are not applied) match up to the change and depart after it
     from msg_bridge.bag import open_bag
-    from quadnn_ros.replay import params_yaml
+    from quadnn_tools.replay import params_yaml
 
     params = tmp_path / "start.yaml"
     params.write_text(params_yaml(open_bag(tmp_path / "flight.mcap")))
@@ -418,8 +420,8 @@ def test_a_real_time_flight_replays_exactly(tmp_path: Path, trigger: str) -> Non
     import signal
 
     from quadnn_ros.closed_loop import LoopFiles, node_command, ros_env, write_params_files
-    from quadnn_ros.config import load_scenario, resolve_run
-    from quadnn_ros.replay import check_bag
+    from quadnn_tools.params_files import load_scenario, resolve_run
+    from quadnn_tools.replay import check_bag
 
     run = resolve_run(load_scenario("clelia_mass"), sim_overrides={"duration": 5.0})
     files = LoopFiles(tmp_path)

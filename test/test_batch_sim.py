@@ -20,7 +20,7 @@ from quadnn_core.faults import FaultSchedule
 from quadnn_core.sim import ExitStatus, SimConfig, SimLog, simulate
 from quadnn_core.sim.batch import RERUN_KEY, BatchRun, simulate_batch, simulate_run
 from quadnn_core.trajectories import Clelia, DescendClimb, Figure8, Hover, Trajectory
-from quadnn_ros.config import RunConfig, deep_merge, load_scenario, resolve_run
+from quadnn_tools.params_files import RunConfig, deep_merge, load_scenario, resolve_run
 
 TOL = 1e-9
 # The logged states of the issue; every other array of the SimLog is compared too.

@@ -9,10 +9,10 @@ import pytest
 
 from quadnn_core.airframe import Airframe, AirframeParams
 from quadnn_core.controllers.registry import make_controller
-from quadnn_core.metrics import disturbance_correlation, tracking_metrics
+from quadnn_core.metrics import disturbance_correlation, metrics_of, tracking_metrics
 from quadnn_core.sim import ExitStatus, SimConfig, simulate
 from quadnn_core.trajectories import Clelia, Hover
-from quadnn_ros.cli import metrics_of, run_scenario
+from quadnn_tools.cli import run_scenario
 
 
 def quiet_airframe() -> AirframeParams:

@@ -58,8 +58,9 @@ def live_processes_of_domain(domain: int) -> list[str]:
 @pytest.mark.slow
 @needs_controller
 def test_ros_closed_loop_tracks_clelia_mass_like_the_core_only_run(tmp_path: Path) -> None:
-    from quadnn_ros.cli import metrics_of, run_scenario
+    from quadnn_core.metrics import metrics_of
     from quadnn_ros.closed_loop import run_closed_loop
+    from quadnn_tools.cli import run_scenario
 
     duration, seed, window = 20.0, 0, {"ss_start": 10.0}
     m = run_closed_loop("clelia_mass", tmp_path, duration=duration, seed=seed, controller="nn",
@@ -86,7 +87,7 @@ def test_ros_closed_loop_tracks_clelia_mass_like_the_core_only_run(tmp_path: Pat
 @needs_controller
 def test_ros_closed_loop_is_deterministic_for_a_seed(tmp_path: Path) -> None:
     # lockstep: the sim publishes every frame stamped up to a tick before that tick's clock,
-    # and the controller takes its whole pose queue at the tick (quadnn_ros.loop), so the
+    # and the controller takes its whole pose queue at the tick (quadnn_core.control.stack), so the
     # commands are a function of the seed (replay --check relies on the same property)
     from quadnn_ros.closed_loop import read_flight, run_closed_loop
 
@@ -137,7 +138,7 @@ def test_closed_loop_params_files_resolve_the_scenario(tmp_path: Path) -> None:
     import yaml
 
     from quadnn_ros.closed_loop import LoopFiles, write_params_files
-    from quadnn_ros.config import load_scenario, resolve_run
+    from quadnn_tools.params_files import load_scenario, resolve_run
 
     run = resolve_run(load_scenario("clelia_mass"), sim_overrides={"duration": 7.0})
     files = LoopFiles(tmp_path)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from quadnn_ros.cli import compare_table, main
+from quadnn_tools.cli import compare_table, main
 
 KEYS = {"ss_mean_err_m", "ss_std_err_m", "ss_mean_err_xy_m", "rmse_m", "max_err_m", "diverged"}
 
@@ -33,7 +33,7 @@ def test_compare_writes_table_json_and_plot(tmp_path: Path,
 
 
 def test_same_seed_gives_the_same_run_in_a_worker() -> None:
-    from quadnn_ros.cli import _compare_job
+    from quadnn_tools.cli import _compare_job
 
     a = _compare_job(("ground_effect", "nn_off", 3, 8.0))["metrics"]
     b = _compare_job(("ground_effect", "nn_off", 3, 8.0))["metrics"]

@@ -80,7 +80,7 @@ def test_core_module_imports_only_numpy_and_stdlib(path: Path) -> None:
             "rosidl_runtime_py",
         ),
         ("from msg_bridge import pose\n", "msg_bridge"),
-        ("import quadnn_ros.cli\n", "quadnn_ros.cli"),
+        ("import quadnn_tools.cli\n", "quadnn_tools.cli"),
         ("import yaml\n", "yaml"),
         ("import matplotlib.pyplot as plt\n", "matplotlib.pyplot"),
     ],

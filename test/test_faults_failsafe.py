@@ -20,12 +20,19 @@ from quadnn_core.failsafe import (
 )
 from quadnn_core.faults import FaultSchedule, parse_fault
 from quadnn_core.guards import OutputLimits
+from quadnn_core.metrics import metrics_of
 from quadnn_core.sim.log import SimLog
 from quadnn_core.sim.simulate import simulate
 from quadnn_core.so3 import expm_so3, rot_z, yaw_of
 from quadnn_core.trajectories import make_trajectory
-from quadnn_ros.cli import metrics_of, run_scenario
-from quadnn_ros.config import RunConfig, load_params_file, load_scenario, params_dir, resolve_run
+from quadnn_tools.cli import run_scenario
+from quadnn_tools.params_files import (
+    RunConfig,
+    load_params_file,
+    load_scenario,
+    params_dir,
+    resolve_run,
+)
 
 J = (7e-4, 7e-4, 1.3e-3)  # kg m^2, the shipped model.inertia
 BOARD = (0.098, 0.0952, 0.0)  # N m s, the shipped flight board (sim.yaml airframe.board)

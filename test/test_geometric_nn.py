@@ -23,8 +23,8 @@ from quadnn_core.sim import ExitStatus, SimConfig, simulate
 from quadnn_core.so3 import E3, expm_so3, skew, vee
 from quadnn_core.trajectories import Clelia, Hover
 from quadnn_core.types import ReferenceSample, VehicleState
-from quadnn_ros.cli import run_scenario
-from quadnn_ros.config import (
+from quadnn_tools.cli import run_scenario
+from quadnn_tools.params_files import (
     CONTROLLER_NODE,
     SIM_NODE,
     load_params_file,

@@ -6,7 +6,7 @@ import pytest
 
 from quadnn_core.metrics import window_mean_error
 from quadnn_core.sim import ExitStatus
-from quadnn_ros.cli import run_scenario
+from quadnn_tools.cli import run_scenario
 
 
 @pytest.mark.slow

@@ -8,8 +8,8 @@ import pytest
 
 from quadnn_core.config import ConfigError
 from quadnn_core.controllers.registry import CONTROLLERS, make_controller
-from quadnn_ros.cli import main
-from quadnn_ros.config import (
+from quadnn_tools.cli import main
+from quadnn_tools.params_files import (
     CONTROLLER_NODE,
     load_params_file,
     load_scenario,

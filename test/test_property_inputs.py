@@ -45,7 +45,7 @@ from quadnn_core.failsafe import FailsafeParams
 from quadnn_core.guards import OutputLimits, guard_command, guarded_step, hold_substitute
 from quadnn_core.so3 import quat_to_rot
 from quadnn_core.types import Command, ReferenceSample, VehicleState
-from quadnn_ros.config import load_params_file, params_dir
+from quadnn_tools.params_files import load_params_file, params_dir
 
 try:
     from geometry_msgs.msg import PoseStamped

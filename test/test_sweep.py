@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from quadnn_ros.cli import main
-from quadnn_ros.sweep import parse_param
+from quadnn_tools.cli import main
+from quadnn_tools.sweep import parse_param
 
 ROOT = Path(__file__).resolve().parents[1]
 # 2 x 2 cells x 2 seeds x 3 s; beta = 3.0 violates beta^2 < lambda_min(K_p) = 3.8
@@ -92,7 +92,7 @@ def test_rerun_skips_and_refuses_other_grid(reference: Path,
 
 
 def _start(out: Path) -> subprocess.Popen[bytes]:
-    return subprocess.Popen([sys.executable, "-m", "quadnn_ros.cli", "sweep", *GRID, *FAST,
+    return subprocess.Popen([sys.executable, "-m", "quadnn_tools.cli", "sweep", *GRID, *FAST,
                              "--out", str(out)], cwd=ROOT, start_new_session=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
 
@@ -172,9 +172,9 @@ def _sequential_metrics(scenario: str, controller: str, seed: int, duration: flo
 
     from quadnn_core.airframe import Airframe
     from quadnn_core.controllers.registry import make_controller
+    from quadnn_core.metrics import metrics_of
     from quadnn_core.trajectories import make_trajectory
-    from quadnn_ros.cli import metrics_of
-    from quadnn_ros.config import deep_merge, load_scenario, resolve_run
+    from quadnn_tools.params_files import deep_merge, load_scenario, resolve_run
 
     sc = load_scenario(scenario)
     sc = dataclasses.replace(sc, airframe=deep_merge(sc.airframe, air or {}))

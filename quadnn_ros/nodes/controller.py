@@ -1,9 +1,10 @@
 """The controller node ``quadnn_controller``: mocap poses in, wrench commands out.
 
-A thin wrapper (STYLE.md): it reads and validates parameters (:mod:`quadnn_ros.settings`),
-converts messages with :mod:`msg_bridge`, schedules :class:`quadnn_ros.loop.ControlLoop` (the
-estimator, failsafe, guarded law and reference: the code ``quadnn replay --check`` reruns over a
-bag) on the node clock and publishes. The maths lives in
+A thin wrapper (STYLE.md): it reads and validates parameters
+(:mod:`quadnn_core.control.settings`), converts messages with :mod:`msg_bridge`, schedules
+:class:`quadnn_core.control.stack.ControlLoop` (the estimator, failsafe, guarded law and
+reference: the code ``quadnn replay --check`` reruns over a bag) on the node clock and
+publishes. The maths lives in
 :mod:`quadnn_core` (:class:`~quadnn_core.estimation.PoseEstimator`, the controllers of
 :func:`~quadnn_core.controllers.registry.make_controller`, the trajectories of
 :func:`~quadnn_core.trajectories.make_trajectory`).
@@ -127,15 +128,7 @@ from msg_bridge.messages import (
     wrench_to_msg,
 )
 from quadnn_core.config import ConfigError, ParamSpec, coerce, flatten, specs
-from quadnn_core.controllers.base import Controller
-from quadnn_core.controllers.gnn_config import GNNControllerConfig
-from quadnn_core.estimation import REASONS, RESET_REASONS, EstimatorParams
-from quadnn_core.failsafe import FailsafeParams, Mode
-from quadnn_core.guards import OutputLimits
-from quadnn_ros.config import read_yaml
-from quadnn_ros.loop import ControlLoop, Event, TickOutput, fmt, transition_text
-from quadnn_ros.ros_params import declare_config, descriptor, unknown_overrides
-from quadnn_ros.settings import (
+from quadnn_core.control.settings import (
     ESTIMATOR_PREFIX,
     FAILSAFE_PREFIX,
     LIMITS_PREFIX,
@@ -155,6 +148,14 @@ from quadnn_ros.settings import (
     reference_specs,
     structural_names,
 )
+from quadnn_core.control.stack import ControlLoop, Event, TickOutput, fmt, transition_text
+from quadnn_core.controllers.base import Controller
+from quadnn_core.controllers.gnn_config import GNNControllerConfig
+from quadnn_core.estimation import REASONS, RESET_REASONS, EstimatorParams
+from quadnn_core.failsafe import FailsafeParams, Mode
+from quadnn_core.guards import OutputLimits
+from quadnn_ros.ros_params import declare_config, descriptor, unknown_overrides
+from quadnn_tools.params_files import read_yaml
 
 EXIT_BAD_CONFIG = 2
 #: Window of the status statistics (mocap rate, loop period, compute time), s.

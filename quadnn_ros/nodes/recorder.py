@@ -57,7 +57,7 @@ from msg_bridge.encoding import (
     header_stamp_ns,
     share_dirs,
 )
-from quadnn_ros.settings import plain
+from quadnn_core.control.settings import plain
 
 NODE_NAME = "quadnn_recorder"
 

@@ -29,7 +29,7 @@ Files in ``--out DIR``:
 - ``heatmap.png``: mean over seeds (and any further swept parameters) of ``ss_mean_err_m`` over
   the first two swept parameters; infeasible and diverged cells marked, best cell annotated.
 
-Metrics are those of ``quadnn sim`` (:func:`quadnn_ros.cli.metrics_of`) computed on the log
+Metrics are those of ``quadnn sim`` (:func:`quadnn_tools.cli.metrics_of`) computed on the log
 thinned by ``--log-every`` (default: rows at about 100 Hz, i.e. 10 at the 1 kHz controller
 of the ideal path, 1 at the 45 Hz controller of the experimental path). The
 steady-state window starts at the scenario's ``ss_start`` (30 s), or at half the duration for
@@ -78,7 +78,7 @@ from quadnn_core.sim.batch import (
 )
 from quadnn_core.sim.log import SimLog
 from quadnn_core.trajectories import make_trajectory
-from quadnn_ros.config import deep_merge, load_scenario, resolve_run
+from quadnn_tools.params_files import deep_merge, load_scenario, resolve_run
 
 SWEEP_CONTROLLERS = CONTROLLERS
 METRIC_KEYS = ("ss_mean_err_m", "ss_std_err_m", "ss_mean_err_xy_m", "rmse_m", "max_err_m",
@@ -335,7 +335,7 @@ def run_chunk(runs: Sequence[BatchRun], log_every: int, scenario_metrics: dict[s
 
 def _metrics_row(log: SimLog, scenario_metrics: dict[str, Any], engine: str,
                  runtime: float) -> dict[str, Any]:
-    from quadnn_ros.cli import metrics_of
+    from quadnn_core.metrics import metrics_of
 
     m = metrics_of(log, scenario_metrics)
     return {**{k: m.get(k) for k in (*METRIC_KEYS, "diverged")}, "engine": engine,

@@ -1,38 +1,35 @@
-"""``quadnn replay``: play a bag back over DDS, or recompute its commands and compare.
+"""``quadnn replay BAG --check``: recompute a bag's commands and compare.
 
 **Regression check** (:func:`check_bag`, ``quadnn replay BAG --check``). The controller's
 configuration is rebuilt from the parameters the recorder stored in the bag (metadata record
 ``ros_parameters:/quadnn_controller``; ``--params FILE`` instead, ``--set KEY=VALUE`` on top) with
-:func:`quadnn_ros.settings.settings_from_values`, the function the node builds its own with; a
-:class:`~quadnn_ros.loop.ControlLoop` (the node's estimator, failsafe, guarded law and reference)
-is fed the recorded mocap poses through :func:`msg_bridge.messages.pose_from_msg`, and ticked at
-the stamp of every recorded ``/cmd/wrench``. Before the tick at ``t`` it receives, in the
-order recorded, the poses the node had taken by then: those up to the stamp the node reported
-for that command on ``/quadnn/tick`` (``sensor_msgs/TimeReference``: ``time_ref`` = stamp of the
-newest pose the command used), or, in a bag without that topic, those stamped up to ``t``.
-Live parameter changes recorded on ``/parameter_events`` for the node are applied in order,
-each before the first tick whose ``/quadnn/tick`` counts it (``source = "quadnn_controller
-config K"``: K accepted changes so far), or before the first tick at or after its stamp in a bag
-without those counts. Each recomputed command is compared field by field
-(``force.x/y/z``, ``torque.x/y/z`` of the ``WrenchStamped``, FLU) with the recorded one; a
-difference beyond ``atol + rtol |recorded|`` (defaults 1e-9 N or N m and 1e-9: the same code
-on the same inputs gives the same bits on one machine; the margin covers libm and BLAS rounding
-between machines, which a replay, being open loop, does not amplify) is a mismatch. The
-report names the first differing message (its index on the topic, its stamp, the field and both
-values) and counts all of them.
+:func:`quadnn_core.control.settings.settings_from_values`, the function the node builds its own
+with; a :class:`~quadnn_core.control.stack.ControlLoop` (the node's estimator, failsafe, guarded
+law and reference) is fed the recorded mocap poses through
+:func:`msg_bridge.messages.pose_from_msg`, and ticked at the stamp of every recorded
+``/cmd/wrench``. Before the tick at ``t`` it receives, in the order recorded, the poses the node
+had taken by then: those up to the stamp the node reported for that command on ``/quadnn/tick``
+(``sensor_msgs/TimeReference``: ``time_ref`` = stamp of the newest pose the command used), or, in a
+bag without that topic, those stamped up to ``t``. Live parameter changes recorded on
+``/parameter_events`` for the node are applied in order, each before the first tick whose
+``/quadnn/tick`` counts it (``source = "quadnn_controller config K"``: K accepted changes so far),
+or before the first tick at or after its stamp in a bag without those counts. Each recomputed
+command is compared field by field (``force.x/y/z``, ``torque.x/y/z`` of the ``WrenchStamped``,
+FLU) with the recorded one; a difference beyond ``atol + rtol |recorded|`` (defaults 1e-9 N or N m
+and 1e-9: the same code on the same inputs gives the same bits on one machine; the margin covers
+libm and BLAS rounding between machines, which a replay, being open loop, does not amplify) is a
+mismatch. The report names the first differing message (its index on the topic, its stamp, the
+field and both values) and counts all of them.
 
 Exactness: with ``/quadnn/tick`` the poses are exactly those the node used, in real time too,
 as long as the recorder received every pose the node did (the pose topic is best effort: a
 frame one of them lost shows up as a mismatch). Without it the rule is exact for lockstep bags
 of latency-free mocap (the sim publishes every frame stamped up to a tick before the tick).
 The node's ticks that published nothing (before the first pose) are not in the bag and need not
-be: the node does not integrate across them (:class:`~quadnn_ros.loop.ControlLoop`).
+be: the node does not integrate across them (:class:`~quadnn_core.control.stack.ControlLoop`).
 
-**Playback** (:func:`play_bag`, ``quadnn replay BAG``): like ``ros2 bag play``: every message (or
-those of ``--topics``) published raw, with its recorded QoS reliability, at its recorded
-``log_time`` spacing divided by ``--rate``; ``--clock`` also publishes ``/clock`` from the bag's
-times (the recorded ``/clock`` topic is then skipped), so nodes with ``use_sim_time`` follow the
-bag. The controller node can be driven by it.
+**Playback** (``quadnn replay BAG`` without ``--check``) publishes the bag over DDS: it is
+rclpy code, :mod:`quadnn_ros.playback`.
 
 Exit codes (CLI): 0 pass / played, 1 mismatch, 2 bad input (bag, parameters; one line naming the
 file, topic or key).
@@ -41,19 +38,17 @@ file, topic or key).
 from __future__ import annotations
 
 import math
-import time
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import yaml
 
-from msg_bridge.bag import Bag, BagError, BagMessage, open_bag
+from msg_bridge.bag import Bag, BagError, open_bag
 from msg_bridge.encoding import PARAMETERS_RECORD
 from quadnn_core.config import ConfigError, flatten
-from quadnn_ros.loop import ControlLoop, TickOutput
-from quadnn_ros.settings import (
+from quadnn_core.control.settings import (
     NODE_NAME,
     Settings,
     all_specs,
@@ -63,6 +58,7 @@ from quadnn_ros.settings import (
     settings_from_values,
     structural_names,
 )
+from quadnn_core.control.stack import ControlLoop, TickOutput
 
 CONTROLLER_NODE = f"/{NODE_NAME}"
 WRENCH_FIELDS = ("force.x", "force.y", "force.z", "torque.x", "torque.y", "torque.z")
@@ -97,7 +93,7 @@ def params_yaml(bag: Bag, node: str = CONTROLLER_NODE) -> str:
     """The parameters stored for ``node`` as a ROS 2 ``--params-file`` (``quadnn bag params``):
     start the node with exactly the configuration the bag was flown with (rclpy's own
     ``start_type_description_service`` and ``qos_overrides.*`` are left out)."""
-    from quadnn_ros.settings import ROS_OWN_PARAMETERS, nest
+    from quadnn_core.control.settings import ROS_OWN_PARAMETERS, nest
 
     values, _ = recorded_parameters(bag, node)
     keep = {k: v for k, v in values.items()
@@ -108,7 +104,7 @@ def params_yaml(bag: Bag, node: str = CONTROLLER_NODE) -> str:
 
 def params_file_values(path: Path, node: str = NODE_NAME) -> dict[str, Any]:
     """The flat parameters of ``node`` in a ROS 2 ``--params-file``."""
-    from quadnn_ros.config import read_yaml
+    from quadnn_tools.params_files import read_yaml
 
     doc = read_yaml(path)
     block = doc.get(node) or doc.get(f"/{node}") or doc.get("/**") if isinstance(doc, dict) \
@@ -150,14 +146,14 @@ def _param_events(bag: Bag, node: str) -> list[tuple[int, dict[str, Any]]]:
     """``(stamp ns, {name: value})`` of the recorded parameter changes of ``node``."""
     if "/parameter_events" not in bag.topics():
         return []
-    from rclpy.parameter import parameter_value_to_python
+    from msg_bridge.messages import parameter_value
 
     out = []
     for m in bag.messages(["/parameter_events"]):
         ev = bag.decode(m)
         if ev.node != node:
             continue
-        changed = {p.name: parameter_value_to_python(p.value)
+        changed = {p.name: parameter_value(p.value)
                    for p in (*ev.new_parameters, *ev.changed_parameters)}
         if changed:
             stamp = int(ev.stamp.sec) * 1_000_000_000 + int(ev.stamp.nanosec)
@@ -330,96 +326,5 @@ def check_bag(path: Path | str, *, overrides: Mapping[str, Any] | None = None,
     return report
 
 
-# -- playback -------------------------------------------------------------------------------------
-
-@dataclass
-class PlayStats:
-    published: dict[str, int] = field(default_factory=dict)
-    wall_s: float = 0.0
-
-
-def _reliable(bag: Bag, topic: str) -> bool:
-    """Whether the recorded publishers of ``topic`` offered reliable QoS."""
-    for ch in bag.channels.values():
-        if ch.topic == topic:
-            text = ch.metadata.get("offered_qos_profiles", "")
-            try:
-                profiles = yaml.safe_load(text) or []
-            except yaml.YAMLError:
-                return False
-            return bool(profiles) and all(
-                isinstance(p, dict) and p.get("reliability") == "reliable" for p in profiles)
-    return False
-
-
-def play_bag(path: Path | str, *, rate: float = 1.0, topics: Sequence[str] | None = None,
-             clock: bool = False, wait_for_subscribers: float = 0.0,
-             start_offset: float = 0.0) -> PlayStats:
-    """Publish the bag's messages over DDS with their recorded timing (see the module).
-
-    ``wait_for_subscribers`` (wall s): before starting, wait up to that long for every topic to
-    have a subscriber. Raises :class:`BagError` for a bad bag or an unknown topic.
-    """
-    import rclpy
-    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-    from rosgraph_msgs.msg import Clock
-
-    from msg_bridge.bag import message_class
-
-    if not rate > 0.0:
-        raise ConfigError("--rate", "rate", f"{rate!r} must be > 0")
-    bag = open_bag(path)
-    types = bag.topics()
-    chosen = list(types) if not topics else list(topics)
-    for t in chosen:
-        if t not in types:
-            raise BagError(bag.path, f"not in the bag (topics: {', '.join(sorted(types))})", t)
-    if clock:
-        chosen = [t for t in chosen if t != "/clock"]
-    msgs: list[BagMessage] = list(bag.messages(chosen))
-    stats = PlayStats({t: 0 for t in chosen})
-    if not msgs:
-        return stats
-    rclpy.init()
-    node = rclpy.create_node("quadnn_replay")
-    try:
-        pubs = {}
-        for t in chosen:
-            try:
-                cls = message_class(types[t])
-            except (ImportError, AttributeError, ValueError):
-                raise BagError(bag.path, f"cannot publish type {types[t]!r}: not installed",
-                               t) from None
-            rel = ReliabilityPolicy.RELIABLE if _reliable(bag, t) else \
-                ReliabilityPolicy.BEST_EFFORT
-            pubs[t] = node.create_publisher(cls, t, QoSProfile(
-                history=HistoryPolicy.KEEP_LAST, depth=100, reliability=rel))
-        clock_pub = node.create_publisher(Clock, "/clock", 10) if clock else None
-        waited = [*pubs.values(), *([clock_pub] if clock_pub is not None else [])]
-        deadline = time.monotonic() + wait_for_subscribers
-        while wait_for_subscribers > 0 and time.monotonic() < deadline and \
-                not all(p.get_subscription_count() > 0 for p in waited):
-            rclpy.spin_once(node, timeout_sec=0.01)
-        t_first = msgs[0].log_time + int(start_offset * 1e9)
-        wall0 = time.monotonic()
-        for m in msgs:
-            if m.log_time < t_first:
-                continue
-            due = wall0 + (m.log_time - t_first) * 1e-9 / rate
-            while (delay := due - time.monotonic()) > 0:
-                time.sleep(min(delay, 0.05))
-            if clock_pub is not None:
-                c = Clock()
-                c.clock.sec, c.clock.nanosec = divmod(m.log_time, 1_000_000_000)
-                clock_pub.publish(c)
-            pubs[m.topic].publish(m.data)
-            stats.published[m.topic] += 1
-        stats.wall_s = time.monotonic() - wall0
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return stats
-
-
-__all__ = ["CheckReport", "Mismatch", "check_bag", "params_yaml", "parse_overrides", "play_bag",
+__all__ = ["CheckReport", "Mismatch", "check_bag", "params_yaml", "parse_overrides",
            "recorded_parameters"]

@@ -35,13 +35,13 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from quadnn_core.control.settings import NODE_NAME, Settings
 from quadnn_core.controllers.base import Controller
 from quadnn_core.controllers.registry import make_controller
 from quadnn_core.estimation import EstimatorState, PoseEstimator
 from quadnn_core.failsafe import Failsafe, Mode, Transition
 from quadnn_core.guards import GuardedCommand, guard_command, guarded_step, hold_substitute
 from quadnn_core.types import Command, ReferenceSample, VehicleState
-from quadnn_ros.settings import NODE_NAME, Settings
 
 FloatArray = NDArray[np.float64]
 

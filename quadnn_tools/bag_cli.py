@@ -1,11 +1,13 @@
 """``quadnn replay | plot | metrics | bag``: the command-line tools over recorded bags.
 
 - ``quadnn replay BAG --check [--set KEY=VALUE ...] [--params FILE] [--atol A] [--rtol R]``:
-  recompute every recorded command and compare (:func:`quadnn_ros.replay.check_bag`); exit 0
+  recompute every recorded command and compare (:func:`quadnn_tools.replay.check_bag`); exit 0
   pass, 1 mismatch (the report names the first differing message).
 - ``quadnn replay BAG [--rate R] [--topics T ...] [--clock] [--wait S]``: publish the bag over
-  DDS with its timing (:func:`quadnn_ros.replay.play_bag`).
-- ``quadnn plot BAG --out FIG.png``: the paper's Fig. 5 (:func:`quadnn_ros.flight_bag.plot_fig5`).
+  DDS with its timing (:func:`quadnn_ros.playback.play_bag`, handed in by the ``quadnn``
+  console script of the ROS layer).
+- ``quadnn plot BAG --out FIG.png``: the paper's Fig. 5
+  (:func:`quadnn_tools.flight_bag.plot_fig5`).
 - ``quadnn metrics BAG [--json FILE]``: the metrics JSON of ``quadnn sim --json``.
 - ``quadnn bag info BAG`` / ``quadnn bag recover BAG OUT``: topics, counts, metadata and
   damage; rewrite the intact part of a damaged bag as a complete one.
@@ -26,7 +28,7 @@ from typing import Any
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from quadnn_ros.replay import check_bag, parse_overrides, play_bag
+    from quadnn_tools.replay import check_bag, parse_overrides
 
     if args.check:
         report = check_bag(args.bag, overrides=parse_overrides(args.set),
@@ -36,7 +38,11 @@ def cmd_replay(args: argparse.Namespace) -> int:
     if args.set or args.params:
         print("quadnn: error: --set and --params only apply with --check", file=sys.stderr)
         return 2
-    stats = play_bag(args.bag, rate=args.rate, topics=args.topics or None, clock=args.clock,
+    if args.player is None:
+        print("quadnn: error: playing a bag over DDS needs the ROS 2 layer: run the `quadnn` "
+              "or `replay` console script (quadnn_ros), or add --check", file=sys.stderr)
+        return 2
+    stats = args.player(args.bag, rate=args.rate, topics=args.topics or None, clock=args.clock,
                      wait_for_subscribers=args.wait)
     total = sum(stats.published.values())
     print(f"{args.bag}: published {total} messages in {stats.wall_s:.2f} s wall "
@@ -47,7 +53,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 def cmd_plot(args: argparse.Namespace) -> int:
     from msg_bridge.bag import open_bag
-    from quadnn_ros.flight_bag import plot_fig5, read_flight, run_description
+    from quadnn_tools.flight_bag import plot_fig5, read_flight, run_description
 
     log, _counts = read_flight(args.bag)
     desc = run_description(open_bag(args.bag))
@@ -62,7 +68,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
 
 
 def cmd_metrics(args: argparse.Namespace) -> int:
-    from quadnn_ros.flight_bag import bag_metrics
+    from quadnn_tools.flight_bag import bag_metrics
 
     m = bag_metrics(args.bag, ss_start=args.ss_start)
     text = json.dumps(m, indent=2)
@@ -74,13 +80,13 @@ def cmd_metrics(args: argparse.Namespace) -> int:
 
 def cmd_bag(args: argparse.Namespace) -> int:
     from msg_bridge.bag import open_bag, recover
-    from quadnn_ros.flight_bag import describe
+    from quadnn_tools.flight_bag import describe
 
     if args.action == "info":
         print(describe(open_bag(args.bag, tolerant=True)))
         return 0
     if args.action == "params":
-        from quadnn_ros.replay import params_yaml
+        from quadnn_tools.replay import params_yaml
 
         text = params_yaml(open_bag(args.bag))
         if args.out is None:
@@ -97,18 +103,6 @@ def cmd_bag(args: argparse.Namespace) -> int:
     print(f"{args.bag} {state}: wrote {rep.messages} messages on {len(rep.topics)} topics to "
           f"{args.out}")
     return 0
-
-
-def replay_main(argv: list[str] | None = None) -> int:
-    """Console script ``replay`` (``ros2 run quadnn_ros replay BAG [options]``): the same as
-    ``quadnn replay``; ROS arguments after ``--ros-args`` are ignored (the player takes its
-    domain from ``ROS_DOMAIN_ID``)."""
-    from quadnn_ros.cli import main
-
-    args = list(sys.argv[1:] if argv is None else argv)
-    if "--ros-args" in args:
-        args = args[:args.index("--ros-args")]
-    return main(["replay", *args])
 
 
 def add_bag_parsers(sub: Any) -> None:
@@ -131,7 +125,7 @@ def add_bag_parsers(sub: Any) -> None:
                    help="publish /clock from the bag's times (for use_sim_time nodes)")
     r.add_argument("--wait", type=float, default=2.0,
                    help="wall s to wait for subscribers before playing")
-    r.set_defaults(func=cmd_replay)
+    r.set_defaults(func=cmd_replay, player=None)
     p = sub.add_parser("plot", help="the paper's Fig. 5 from a bag")
     p.add_argument("bag", type=Path)
     p.add_argument("--out", type=Path, required=True, help="PNG to write")

@@ -58,7 +58,7 @@ def _estimated_states(bag: Bag, stamps: list[int]) -> dict[int, Any]:
     """Mocap poses through the node's estimator: the state at each stamp (ns)."""
     from msg_bridge.messages import pose_from_msg
     from quadnn_core.estimation import EstimatorParams, PoseEstimator
-    from quadnn_ros.replay import recorded_parameters
+    from quadnn_tools.replay import recorded_parameters
 
     params = EstimatorParams()
     ned = False
@@ -166,7 +166,7 @@ def read_flight(path: Path | str) -> tuple[SimLog, dict[str, int]]:
 
 def bag_metrics(path: Path | str, *, ss_start: float | None = None) -> dict[str, Any]:
     """``quadnn sim --json``'s metrics of the flight in ``path``."""
-    from quadnn_ros.cli import metrics_of
+    from quadnn_core.metrics import metrics_of
 
     log, counts = read_flight(path)
     desc = run_description(open_bag(path))
@@ -289,8 +289,6 @@ def write_sim_bag(log: SimLog, path: Path | str, *, run: dict[str, Any] | None =
     a ROS flight). No mocap poses: ``quadnn replay --check`` needs a ROS bag. Returns the number
     of messages written.
     """
-    from rclpy.serialization import serialize_message
-
     from msg_bridge.encoding import BagWriter
     from msg_bridge.messages import odometry_to_msg, pose_to_msg, vector_to_msg, wrench_to_msg
     from quadnn_core.types import Command, VehicleState
@@ -320,7 +318,7 @@ def write_sim_bag(log: SimLog, path: Path | str, *, run: dict[str, Any] | None =
                 msgs.append((D_TRUE, "geometry_msgs/msg/Vector3Stamped",
                              vector_to_msg(t, log.d_true[i])))
             for topic, type_name, msg in msgs:
-                w.write(topic, type_name, serialize_message(msg), ns, ns)
+                w.write_message(topic, type_name, msg, ns, ns)
                 n += 1
         w.finish()
     return n

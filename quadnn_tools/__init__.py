@@ -1,0 +1,1 @@
+"""ROS-free tools over the core: the ``quadnn`` CLI, comparisons, sweeps, bags, plots."""

@@ -1,0 +1,216 @@
+"""The ``quadnn`` command line: simulate, compare and inspect (no ROS needed for ``sim``).
+
+Exit codes: 0 success; 2 bad input (a one-line message names the file, key and problem);
+3 the run diverged or produced a non-finite value.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from msg_bridge.bag import BagError
+from quadnn_core.airframe import Airframe
+from quadnn_core.config import ConfigError
+from quadnn_core.controllers.registry import CONTROLLERS, make_controller
+from quadnn_core.faults import KINDS, FaultSchedule
+from quadnn_core.metrics import metrics_of
+from quadnn_core.sim import ExitStatus, SimLog, simulate
+from quadnn_core.sim.log import write_csv
+from quadnn_core.trajectories import make_trajectory
+from quadnn_tools.bag_cli import add_bag_parsers
+from quadnn_tools.params_files import RunConfig, load_scenario, resolve_run, scenario_names
+from quadnn_tools.sweep import add_sweep_parser
+
+
+def run_scenario(scenario: str, controller: str, seed: int, *, duration: float | None = None,
+                 controller_file: Path | None = None, sim_file: Path | None = None,
+                 faults: list[str] | None = None) -> tuple[SimLog, RunConfig]:
+    """Resolve a scenario from the params files and fly it once."""
+    sc = load_scenario(scenario)
+    overrides: dict[str, Any] = {}
+    if duration is not None:
+        overrides["duration"] = float(duration)
+    run = resolve_run(sc, controller_file=controller_file, sim_file=sim_file,
+                      sim_overrides=overrides)
+    ctrl = make_controller(controller, run.controller_params, source=run.controller_source)
+    traj_spec = dict(sc.trajectory)
+    traj = make_trajectory(str(traj_spec.pop("type")), traj_spec)
+    log = simulate(Airframe(run.airframe), ctrl, traj, run.sim, np.random.default_rng(seed),
+                   faults=FaultSchedule.parse(faults or []))
+    log.meta.update(scenario=sc.name, seed=seed, controller=controller)
+    return log, run
+
+
+def _compare_job(job: tuple[str, str, int, float | None]) -> dict[str, Any]:
+    """One (scenario, controller, seed) run for ``quadnn compare`` (runs in a worker process)."""
+    scenario, controller, seed, duration = job
+    t0 = time.perf_counter()
+    log, run = run_scenario(scenario, controller, seed, duration=duration)
+    m = metrics_of(log, run.scenario.metrics)
+    m["wall_time_s"] = time.perf_counter() - t0
+    step = max(1, round(0.02 / float(np.median(np.diff(log.t))))) if len(log.t) > 1 else 1
+    return {"metrics": m, "t": log.t[::step].tolist(), "err": log.error_norm[::step].tolist()}
+
+
+def _mean_std(values: list[Any]) -> str:
+    x = np.array([v for v in values if v is not None], dtype=float)
+    if x.size == 0:
+        return "n/a"
+    return f"{100 * x.mean():.2f} ± {100 * x.std():.2f}"
+
+
+def compare_table(results: dict[str, list[dict[str, Any]]]) -> str:
+    """Markdown table of mean ± std over seeds (cm) per controller."""
+    keys = ["ss_mean_err_m", "ss_mean_err_xy_m", "ss_std_err_m", "rmse_m", "max_err_m"]
+    extra = sorted({k for runs in results.values() for m in runs for k in m
+                    if k.endswith("_ss_mean_err_m") or k == "alt_bias_m"})
+    cols = keys + extra
+    head = "| controller | " + " | ".join(f"{k[:-2]} (cm)" for k in cols) + \
+        " | diverged | saturation (s) | wall (s) |"
+    lines = [head, "|" + "---|" * (len(cols) + 4)]
+    for ctrl, runs in results.items():
+        cells = [_mean_std([m.get(k) for m in runs]) for k in cols]
+        div = sum(bool(m["diverged"]) for m in runs)
+        sat = np.mean([m["saturation_time_s"] for m in runs])
+        wall = np.mean([m["wall_time_s"] for m in runs])
+        lines.append(f"| {ctrl} | " + " | ".join(cells) + f" | {div}/{len(runs)} | {sat:.2f} | "
+                     f"{wall:.1f} |")
+    return "\n".join(lines) + "\n"
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from concurrent.futures import ProcessPoolExecutor
+
+    load_scenario(args.scenario)  # fail early on a bad name
+    controllers = args.controllers or list(CONTROLLERS)
+    jobs = [(args.scenario, c, s, args.duration) for c in controllers for s in range(args.seeds)]
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(args.workers) as ex:
+        outs = list(ex.map(_compare_job, jobs))
+    wall = time.perf_counter() - t0
+    results: dict[str, list[dict[str, Any]]] = {c: [] for c in controllers}
+    series: dict[str, list[tuple[list[float], list[float]]]] = {c: [] for c in controllers}
+    for (_, c, _, _), out in zip(jobs, outs, strict=True):
+        results[c].append(out["metrics"])
+        series[c].append((out["t"], out["err"]))
+    table = compare_table(results)
+    title = (f"{args.scenario}, {args.seeds} seeds, {len(jobs)} runs in {wall:.0f} s wall "
+             f"({args.workers} workers); mean ± std over seeds")
+    print(title)
+    print(table)
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(f"{title}\n\n{table}")
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
+    if args.plot:
+        from quadnn_tools.plotting import plot_error_norms
+
+        plot_error_norms(series, Path(args.plot), title=f"{args.scenario}: ||p_Q - p_d||")
+    return 0 if all(not m["diverged"] for runs in results.values() for m in runs) else 3
+
+
+def cmd_sim(args: argparse.Namespace) -> int:
+    t0 = time.perf_counter()
+    log, run = run_scenario(args.scenario, args.controller, args.seed, duration=args.duration,
+                            controller_file=args.controller_params, sim_file=args.sim_params,
+                            faults=args.fault)
+    wall = time.perf_counter() - t0
+    m = metrics_of(log, run.scenario.metrics)
+    m["wall_time_s"] = wall
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(m, indent=2) + "\n")
+    if args.log:
+        Path(args.log).parent.mkdir(parents=True, exist_ok=True)
+        write_csv(log, args.log)
+    if args.mcap:
+        from quadnn_tools.flight_bag import write_sim_bag
+
+        every = max(1, round(len(log.t) / max(run.sim.duration, 1e-9) / 100.0))  # ~100 Hz rows
+        write_sim_bag(log, args.mcap, every=every, run={
+            "scenario": run.scenario.name, "controller": args.controller, "seed": args.seed,
+            "duration": float(run.sim.duration), "metrics": dict(run.scenario.metrics),
+            "divergence_error": float(run.sim.divergence_error), "source": "quadnn sim"})
+    if args.plot:
+        from quadnn_tools.plotting import plot_fig4
+
+        plot_fig4(log, Path(args.plot), title=f"{args.scenario} / {args.controller} / seed "
+                  f"{args.seed}")
+    ss = m["ss_mean_err_m"]
+    ss_txt = "n/a" if ss is None else f"{100.0 * ss:.2f} cm"
+    print(f"{args.scenario} {args.controller} seed={args.seed}: {log.status.value}, "
+          f"steady-state mean error {ss_txt}, {log.t[-1] if len(log.t) else 0.0:.1f} s "
+          f"simulated in {wall:.1f} s wall")
+    if log.message:
+        print(log.message, file=sys.stderr)
+    return 0 if log.status is ExitStatus.COMPLETED else 3
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="quadnn", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+    s = sub.add_parser("sim", help="fly one scenario with one controller (no ROS)")
+    s.add_argument("--scenario", default="clelia_wind",
+                   help=f"scenario name or YAML path (shipped: {', '.join(scenario_names())})")
+    s.add_argument("--controller", default="nn", choices=CONTROLLERS)
+    s.add_argument("--seed", type=int, default=0, help="wind seed")
+    s.add_argument("--duration", type=float, default=None, help="override duration (s)")
+    s.add_argument("--json", help="write metrics JSON here")
+    s.add_argument("--log", help="write the per-update CSV log here (NED, SI)")
+    s.add_argument("--plot", help="write the Fig. 4 plot (PNG) here")
+    s.add_argument("--mcap", help="write the flight as a bag with the closed loop's topics "
+                                  "(about 100 Hz rows; quadnn plot / metrics read it)")
+    s.add_argument("--controller-params", type=Path, default=None,
+                   help="controller params file (default params/controller.yaml)")
+    s.add_argument("--sim-params", type=Path, default=None,
+                   help="sim params file (default params/sim.yaml)")
+    s.add_argument("--fault", action="append", default=[], metavar="KIND:ARGS",
+                   help="inject a fault (repeatable): " + "; ".join(
+                       f"{k}:{':'.join(v)}" for k, v in KINDS.items())
+                   + ". E.g. drops:0.1, blackout:35:0.3, outliers:40:5:1.0, mass:30:1.2, "
+                     "motor:20:2:0:0.5 (rotor 0 at 50 %% for 2 s), latency:0.02, jitter:0.003")
+    s.set_defaults(func=cmd_sim)
+    c = sub.add_parser("compare", help="every controller on the same seeds, in parallel")
+    c.add_argument("--scenario", default="clelia_mass")
+    c.add_argument("--seeds", type=int, default=5, help="seeds 0..K-1")
+    c.add_argument("--controllers", nargs="+", choices=CONTROLLERS, default=None,
+                   help="default: all")
+    c.add_argument("--duration", type=float, default=None, help="override duration (s)")
+    c.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    c.add_argument("--out", help="write the markdown table here")
+    c.add_argument("--json", help="write {controller: [metrics per seed]} here")
+    c.add_argument("--plot", help="write the overlaid error norms (PNG) here")
+    c.set_defaults(func=cmd_compare)
+    add_sweep_parser(sub)
+    add_bag_parsers(sub)
+    return p
+
+
+def main(argv: list[str] | None = None, *, player: Any = None) -> int:
+    """Run ``quadnn ARGS``; ``player`` publishes a bag over DDS (``quadnn replay BAG``): the ROS
+    layer's :func:`quadnn_ros.playback.play_bag`, handed in by its console script."""
+    args = build_parser().parse_args(argv)
+    if player is not None:
+        args.player = player
+    try:
+        return int(args.func(args))
+    except (ConfigError, BagError) as exc:
+        print(f"quadnn: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("quadnn: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
