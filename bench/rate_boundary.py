@@ -1,4 +1,4 @@
-"""The 45 Hz problem (DESIGN.md section 3): where the fast damping loop must run.
+"""The 45 Hz problem (docs/design.md section 3): where the fast damping loop must run.
 
 Flies ``clelia_mass`` (20 % mass error, 100 Hz mocap + finite differences) for each candidate
 and prints the steady-state mean error (t >= 20 s of a 40 s run) or DIVERGED. Run:

@@ -1,7 +1,7 @@
 """Reading rosbag2-style MCAP files: messages, metadata, clear errors and recovery.
 
 What the recorder (:mod:`quadnn_ros.nodes.recorder`) writes is what ``ros2 bag record -s mcap``
-writes (profile ``ros2``, ``ros2msg`` schemas, ``cdr`` messages, DESIGN.md section 7). This
+writes (profile ``ros2``, ``ros2msg`` schemas, ``cdr`` messages, docs/design.md section 7). This
 module reads such a file for the tools (``quadnn replay``, ``quadnn plot``, ``quadnn metrics``,
 ``quadnn bag``) with one rule: a bad file gives a :class:`BagError` naming the file, the topic
 (where there is one) and the problem, never a traceback.

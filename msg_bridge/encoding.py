@@ -1,6 +1,6 @@
 """rosbag2's MCAP encoding: ``ros2msg`` schema texts and a writer that lays files out like it.
 
-What ``ros2 bag record -s mcap`` writes (DESIGN.md section 7): profile ``ros2``; one schema per
+What ``ros2 bag record -s mcap`` writes (docs/design.md 7): profile ``ros2``; one schema per
 message type with encoding ``ros2msg`` whose text is the type's ``.msg`` file followed by its
 dependencies, each after a line of 80 ``=`` and ``MSG: pkg/Name``, in rosbag2's order
 (:func:`full_definition`); message encoding ``cdr``; channel metadata ``offered_qos_profiles``.

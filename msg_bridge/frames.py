@@ -1,7 +1,7 @@
 """REP-103 (ENU world, FLU body) <-> quadnn_core (NED world, FRD body), and stamps.
 
 Both conversions are the same reflection-pair ``P = diag(1, -1, -1)`` (a rotation by pi about
-x: x stays, y and z flip; DESIGN.md section 1):
+x: x stays, y and z flip; docs/design.md section 1):
 
 - world vectors: ``p = P p_enu``. The core's inertial frame is then (x_mocap, -y_mocap,
   -z_mocap): right-handed with z down, which is all the dynamics need (gravity ``+g e3``). It is

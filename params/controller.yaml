@@ -108,7 +108,7 @@ quadnn_controller:
       eps2: 1.0e-3
     gnn:                              # geometric multilayer-NN controller (Bisheban & Lee 2021)
       # Gains for the experimental path (45 Hz commands, 100 Hz mocap, board damping), tuned on
-      # clelia_mass / fan_hover / ground_effect (docstring of gnn_config). Lee's / DESIGN.md's
+      # clelia_mass / fan_hover / ground_effect (docstring of gnn_config). Lee's (docs/design.md 6)
       # starting gains k_R 0.21, k_Omega 0.07, c1 0.5 are the dataclass defaults, used by the
       # ideal-path scenarios (their controller: gnn: block) with damping: controller.
       gains:                          # Lee 2010 SE(3) gains, absolute (not per unit m or J)

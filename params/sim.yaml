@@ -18,7 +18,7 @@ quadnn_sim:
         c_b: 0.005
         c_dx: 0.01
         c_dy: 0.01
-      ground:                         # ground effect (Sec. V-A, bounded form of DESIGN.md)
+      ground:                         # ground effect (Sec. V-A, bounded form, docs/design.md 4)
         enabled: true
         c_g: 2.6e-3                   # N m^2
         z0: 0.5                       # m

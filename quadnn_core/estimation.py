@@ -1,4 +1,4 @@
-"""Velocity and body-rate estimation from stamped mocap poses (DESIGN.md Sec. 4, "Mocap sensor").
+"""Velocity and body-rate estimation from stamped mocap poses (docs/design.md 4).
 
 Used by both the ROS controller node and the simulator. Each accepted pose ``(t_k, p_k, R_k)`` is
 differenced against the previous *accepted* pose, as in the paper:

@@ -1,4 +1,4 @@
-"""Motion-capture sensor model used by the simulator (DESIGN.md Sec. 4, "Mocap sensor").
+"""Motion-capture sensor model used by the simulator (docs/design.md section 4, "Mocap sensor").
 
 A frame is captured at each multiple of ``1 / rate`` (see :meth:`MocapSensor.next_frame_time` and
 :meth:`MocapSensor.frame_after`).
@@ -41,7 +41,7 @@ FRAME_TIME_TOLERANCE = 1e-6
 
 @dataclass(frozen=True)
 class MocapParams:
-    """Motion-capture stream: rate, noise, timing and faults (DESIGN.md Sec. 4)."""
+    """Motion-capture stream: rate, noise, timing and faults (docs/design.md section 4)."""
 
     rate: float = param(100.0, unit="Hz", lo=0.0, lo_open=True, doc="Frame rate of the mocap.")
     position_noise: float = param(

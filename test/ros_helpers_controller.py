@@ -4,7 +4,7 @@ The node runs as ``.venv/bin/controller --ros-args --params-file FILE`` in its o
 a random ``ROS_DOMAIN_ID`` in 100-200 (localhost discovery only). The test side is an rclpy node
 in its own context on the same domain, spun by a background executor thread: it publishes mocap
 poses and records what the controller publishes. Every wait polls a condition against a deadline
-(DDS discovery takes 45 ms to 3 s here, DESIGN.md section 8): no fixed sleeps.
+(DDS discovery takes 45 ms to 3 s here, docs/design.md section 8): no fixed sleeps.
 
 With ``sim_clock`` the rig is the clock: each ``/clock`` message advances sim time by
 ``clock_step`` and the poses are published from the same callback, right after the clock, every

@@ -400,7 +400,7 @@ def test_printed_ground_effect_form_is_selectable() -> None:
     h = 0.2
     expected = -(gp.c_g / (4.0 * h * h) - gp.c_g / (gp.z0 - h) ** 2)
     assert ground_effect_z(gp, h) == pytest.approx(expected, rel=1e-14)
-    assert ground_effect_z(gp, gp.z0 - 1e-3) > 1e3  # the singularity DESIGN.md warns about
+    assert ground_effect_z(gp, gp.z0 - 1e-3) > 1e3  # the singularity of docs/design.md 4
     assert ground_effect_z(gp, gp.z0) == 0.0
     with pytest.raises(ConfigError, match="form"):
         from_mapping(GroundEffectParams, {"form": "cubic"})
@@ -437,7 +437,7 @@ def test_wind_reaches_the_stationary_std_of_the_design_notes() -> None:
     v_w = _wind_run(seed=2024, steps=200_000, dt=0.01)
     # when the first 20 s (about 30 time constants) are dropped
     std = v_w[2000:].std(axis=0)
-    # then the std matches the analytic value and DESIGN.md's [2.3, 2.05, 0.74] m/s. The sample
+    # then the std matches the analytic value and design.md's [2.3, 2.05, 0.74] m/s. The sample
     # std of this OU process over T = 1980 s has a relative spread of 1/sqrt(2 rate T), i.e.
     # 1.1-1.3 %, so 5 % is a 4-sigma band.
     np.testing.assert_allclose(std, stationary_std(WindParams()), rtol=0.05)

@@ -416,7 +416,7 @@ def test_every_scenario_puts_gnn_damping_where_the_board_is(scenario: str) -> No
                                        "controller")
     if g.damping == "onboard":
         assert g.board_damping == run.airframe.board.rate_damping
-    else:  # the ideal path flies Lee's / DESIGN.md's gains (the dataclass defaults)
+    else:  # the ideal path flies Lee's gains (design.md s. 6) (the dataclass defaults)
         assert g == GNNGains()
 
 

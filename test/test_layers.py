@@ -136,3 +136,17 @@ def test_the_checks_catch_an_upward_import_and_a_circle(tmp_path: Path) -> None:
     finally:
         mod.unlink()
     assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+
+
+def test_the_code_cites_only_documents_in_the_repository() -> None:
+    # Given every tracked source and params file, then none cites the design notes that live
+    # outside the repository (docs/design.md is the design document).
+    import subprocess
+
+    tracked = subprocess.run(["git", "ls-files", "*.py", "*.yaml", "*.md"], cwd=ROOT,
+                             capture_output=True, text=True, check=True).stdout.split()
+    assert (ROOT / "docs" / "design.md").is_file()
+    bad = [f"{rel}:{i}" for rel in tracked if (ROOT / rel).is_file()
+           for i, line in enumerate((ROOT / rel).read_text(encoding="utf-8").splitlines(), 1)
+           if "DESIGN.md" in line and rel != "test/test_layers.py"]
+    assert not bad, "cites DESIGN.md (not in the repository): " + ", ".join(bad)

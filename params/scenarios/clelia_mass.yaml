@@ -2,7 +2,7 @@
 # poses from 100 Hz motion capture with finite-differenced velocities and body rates, commands at
 # 45 Hz (zero-order hold), blade flapping and induced drag on, no wind (indoor arena).
 # The body-rate damping of eq. (12) runs on the vehicle's flight board from its gyro at 1 kHz
-# (DESIGN.md section 3; README "The 45 Hz problem").
+# (docs/design.md section 3; README "The 45 Hz problem").
 # Paper (real flight): NN 5.0 +- 1.7 cm, IA 7.3 +- 2.6, geometric NN 5.3 +- 1.8; NN off 30.5 cm
 # in the x-y plane.
 description: "Sec. V-E: Clelia, 20 % mass error, 100 Hz mocap + finite differences, 45 Hz commands"

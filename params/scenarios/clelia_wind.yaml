@@ -21,5 +21,5 @@ sim:
 controller:
   gains:
     damping: controller               # the law as printed
-  gnn:                                # geometric NN: its own damping, Lee's / DESIGN.md gains
+  gnn:                                # geometric NN: its own damping, Lee's gains (design.md s. 6)
     gains: {damping: controller, k_R: 0.21, k_Omega: 0.07, c1: 0.5}

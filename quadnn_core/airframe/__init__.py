@@ -1,4 +1,4 @@
-"""The simulated quadrotor airframe (paper Sec. III and V-A, V-B; DESIGN.md Sec. 4).
+"""The simulated quadrotor airframe (paper Sec. III and V-A, V-B; docs/design.md section 4).
 
 - :mod:`.params`: parameter sets (rigid body, rotors, aerodynamics, ground effect, wind);
 - :mod:`.rotors`: X-layout rotor positions and thrust allocation with clipping;

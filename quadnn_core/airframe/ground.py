@@ -1,4 +1,4 @@
-"""Ground effect (paper Sec. V-A, corrected in DESIGN.md Sec. 4).
+"""Ground effect (paper Sec. V-A, corrected in docs/design.md section 4).
 
 The force acts along the inertial vertical, upwards (``-e3`` in NED), and depends on the height
 ``p_z = -z`` of the centre of mass above the floor only (not on thrust or attitude, as in the

@@ -70,7 +70,7 @@ GROUND_FORMS = ("bounded", "printed")
 
 @dataclass(frozen=True)
 class GroundEffectParams:
-    """Ground effect on the collective lift (Sec. V-A, corrected in DESIGN.md Sec. 4)."""
+    """Ground effect on the collective lift (Sec. V-A, corrected in docs/design.md section 4)."""
 
     enabled: bool = param(True, doc="Apply the ground-effect force.")
     c_g: float = param(2.6e-3, unit="N m^2", lo=0.0, doc="Ground-effect coefficient c_g.")
@@ -97,7 +97,7 @@ class GroundEffectParams:
 
 @dataclass(frozen=True)
 class WindParams:
-    """Brownian wind (Sec. V-B, as corrected in DESIGN.md Sec. 4).
+    """Brownian wind (Sec. V-B, as corrected in docs/design.md section 4).
 
     ``dv_w/dt = rate ⊙ (-(v_w - mean) + gain ⊙ w_d)``, ``w_d`` a Gaussian sample of variance
     ``noise_power / sample_time`` held for ``sample_time`` (Simulink band-limited white noise);
@@ -151,7 +151,7 @@ class FlightBoardParams:
     """The vehicle's own flight board: a body-rate damping loop run from its gyro.
 
     The paper's vehicle received 45 Hz commands through the stock Blade 200 QX board, which runs
-    its own gyro loop at a high rate (DESIGN.md section 3). With ``enabled`` the simulator adds
+    its own gyro loop at a high rate (docs/design.md 3). With ``enabled`` the simulator adds
     ``tau_board = -rate_damping * clip(Omega, -rate_limit, rate_limit)`` (body FRD, per axis) to
     the held command, re-evaluated at ``rate`` from the true body rate.
     """

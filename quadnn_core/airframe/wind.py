@@ -1,4 +1,4 @@
-"""Brownian wind (paper Sec. V-B, as corrected in DESIGN.md Sec. 4).
+"""Brownian wind (paper Sec. V-B, as corrected in docs/design.md section 4).
 
 The wind state is its velocity ``v_w`` (3,) in NED plus the held noise sample ``w_d`` (3,):
 

@@ -1,4 +1,4 @@
-"""Geometric SE(3) tracking with multilayer neural networks (DESIGN.md section 6).
+"""Geometric SE(3) tracking with multilayer neural networks (docs/design.md section 6).
 
 Lee, Leok & McClamroch, "Geometric tracking control of a quadrotor UAV on SE(3)", CDC 2010,
 with the one-hidden-layer sigmoid networks and Lewis-type weight laws of Bisheban & Lee,
@@ -38,7 +38,7 @@ acceleration and jerk::
     d2A/dt2   = -k_x de_v/dt - k_v d2e_v/dt2 + m s_d
 
 The derivatives of the network output are neglected there (the time derivative of
-``Delta_hat_x`` is taken as zero): Bisheban & Lee give no method for them (DESIGN.md section 6).
+``Delta_hat_x`` is taken as zero): Bisheban & Lee give no method for them (docs/design.md 6).
 The derivatives of the unit vectors ``b3d``, ``b2d`` and of ``b1c = b2d x b3d`` follow by the
 quotient and product rules, and ``Omegadot_d = (R_d^T d2R_d/dt2 - hat(Omega_d)^2)^v``.
 

@@ -1,4 +1,4 @@
-"""Gains and networks of the geometric multilayer-NN controller (DESIGN.md section 6).
+"""Gains and networks of the geometric multilayer-NN controller (docs/design.md section 6).
 
 Bisheban & Lee, "Geometric Adaptive Control With Neural Networks for a Quadrotor in Wind
 Fields", IEEE TCST 2021, built on Lee, Leok & McClamroch, "Geometric tracking control of a
@@ -6,7 +6,7 @@ quadrotor UAV on SE(3)", CDC 2010. Loaded from the ``gnn`` section of ``params/c
 (with the shared ``model`` section) through :func:`quadnn_core.config.from_mapping`.
 
 Units: the feedback gains are absolute, not per unit mass or inertia: ``k_x`` in N/m, ``k_v``
-in N s/m, ``k_R`` in N m/rad, ``k_Omega`` in N m s/rad. DESIGN.md's starting gains for the
+in N s/m, ``k_R`` in N m/rad, ``k_Omega`` in N m s/rad. The starting gains (design.md 6) for the
 0.247 kg vehicle are ``k_x = 1.48 = 6.0 m``, ``k_v = 0.99 = 4.0 m`` (per unit mass 6 1/s^2 and
 4 1/s) and ``k_R = 0.21``, ``k_Omega = 0.07`` (300 1/s^2 and 100 1/s per unit j1).
 
@@ -26,7 +26,7 @@ rate-tracking bias, so ``D`` it is. ``k_Omega`` then acts on yaw only (the board
 loop). The moment network's error ``e_Omega + c2 e_R`` is unchanged.
 
 Experimental-path gains (``params/controller.yaml``; the dataclass defaults above stay Lee's /
-DESIGN.md's, used on the ideal path). Measured with ``damping = onboard`` unless stated, seeds
+docs/design.md 6, the ideal path). Measured with ``damping = onboard`` unless stated, seeds
 0-1, mean steady-state error in cm on clelia_mass / fan_hover / ground_effect, and the time
 (s) a rotor was clipped; each row changes the row above it unless it says "Lee" (``c2 0.5``
 until the ``c2`` row, which shows it does not matter):
@@ -48,7 +48,7 @@ until the ``c2`` row, which shows it does not matter):
 - ``c2`` 0.5 vs 2.0: within 0.03. Moment ``gamma_W 0.05`` (``W_bound`` 0.01 or 0.03): 0.2-0.4
   worse; ``0.002``: within 0.1.
 
-Chosen: ``k_R = 0.5, k_Omega = 0.02, c1 = 1.0, c2 = 2.0``, networks as DESIGN.md. ``k_R`` is
+Chosen: ``k_R = 0.5, k_Omega = 0.02, c1 = 1.0, c2 = 2.0``, networks as docs/design.md 6. ``k_R`` is
 bounded by yaw (the scalar gain also sets the yaw stiffness, ``k_R / j3``; above ~0.6 the yaw
 loop clips rotors at 45 Hz) and ``gamma_W c1`` by the force network's integral-like loop (it
 limit-cycles at about twice the chosen product), so the choice keeps a factor ~2 margin there

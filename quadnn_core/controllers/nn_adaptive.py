@@ -300,7 +300,7 @@ class NNAdaptiveController:
         return active
 
     def closed_form(self, state: VehicleState, reference: ReferenceSample) -> Command:
-        """DESIGN.md section 2 closed form of (12)-(14) at the current adaptive state.
+        """docs/design.md section 2 closed form of (12)-(14) at the current adaptive state.
 
         ``T = m w3, tau1 = j1 w2 / delta, tau2 = -j2 w1 / delta, tau3 = -k_gamma gammadot j3``.
         Does not adapt; used to test the literal pseudo-inverse of eq. (12).

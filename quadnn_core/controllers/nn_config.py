@@ -1,4 +1,4 @@
-"""Gains and model of the NN adaptive controller (paper Table I, DESIGN.md section 2).
+"""Gains and model of the NN adaptive controller (paper Table I, docs/design.md section 2).
 
 Loaded from ``params/controller.yaml`` (ROS ``--params-file`` format) through
 :func:`quadnn_core.config.from_mapping`; every field states its unit. Construction validates the
@@ -38,7 +38,7 @@ class VehicleModel:
             raise ConfigError(
                 "", "model.delta",
                 f"delta = {self.delta} > 0 puts the virtual point below the CoM: the internal "
-                "pendulum is inverted and diverges (DESIGN.md section 2); use delta < 0",
+                "pendulum is inverted and diverges (docs/design.md section 2); use delta < 0",
             )
 
 
@@ -57,7 +57,7 @@ class NNGains:
     damping: str = param(
         "controller", choices=("controller", "onboard"),
         doc="where K_d S(e3) sat(Omega) of (12) runs: in this law, or on the vehicle's flight "
-            "board from its gyro (then omitted here; DESIGN.md section 3)",
+            "board from its gyro (then omitted here; docs/design.md section 3)",
     )
     Omega_max: float = param(10.0, unit="rad/s", lo=0.0, lo_open=True,
                              doc="saturation of Omega in the damping term sat(Omega)")
@@ -125,7 +125,7 @@ class NetworkConfig:
 
 @dataclass(frozen=True)
 class AdaptationConfig:
-    """Adaptive laws (15)-(18) and the projection bounds (DESIGN.md section 2)."""
+    """Adaptive laws (15)-(18) and the projection bounds (docs/design.md section 2)."""
 
     enabled: bool = param(True, doc="integrate the adaptive laws (False = 'NN off')")
     K_theta: float = param(0.15, lo=0.0, lo_open=True, doc="K_theta (scalar times identity)")

@@ -1,4 +1,4 @@
-"""Gaussian RBF network with collinear centres (paper Sec. V-C, DESIGN.md section 2).
+"""Gaussian RBF network with collinear centres (paper Sec. V-C, docs/design.md section 2).
 
 ``w_i(nu) = exp(-||nu - mu_i||^2 / sigma^2)`` with centres ``mu_i = c * Delta_i`` on one line,
 ``Delta = (2/n) (-n/2, ..., n/2 - 1)``. Because the centres are collinear,

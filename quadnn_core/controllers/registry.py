@@ -27,7 +27,7 @@ IA_SECTION = "ia"
 
 @dataclass(frozen=True)
 class IAConfig:
-    """Integral action: the paper's "degenerate NN" (Sec. VI; DESIGN.md section 6).
+    """Integral action: the paper's "degenerate NN" (Sec. VI; docs/design.md section 6).
 
     The NN law with ``theta_hat^T W`` replaced by an integral estimate ``d_hat`` (m/s^2):
     ``dd_hat/dt = k_I Proj(beta z_p + z_v - k3 d_hat)``, each axis bounded by ``B`` (the

@@ -168,7 +168,7 @@ WINDOW_MAXLEN = 5000
 #: Depth of the pose subscription's keep-last queue (a flood queues at most this many).
 POSE_QUEUE_DEPTH = 10
 WRENCH_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                        reliability=ReliabilityPolicy.RELIABLE)  # DESIGN.md section 7
+                        reliability=ReliabilityPolicy.RELIABLE)  # docs/design.md section 7
 #: Sensor-data QoS with an explicit bounded queue (best effort: reaches any publisher).
 POSE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=POSE_QUEUE_DEPTH,
                       reliability=ReliabilityPolicy.BEST_EFFORT,

@@ -1,6 +1,6 @@
 """The ``quadnn_recorder`` node: raw messages of the quadnn topics into one rosbag2-style MCAP.
 
-The file is what ``ros2 bag record -s mcap`` writes (DESIGN.md section 7): profile ``ros2``,
+The file is what ``ros2 bag record -s mcap`` writes (docs/design.md section 7): profile ``ros2``,
 one schema per type with encoding ``ros2msg`` (the ``.msg`` text followed by its dependencies,
 each after a line of 80 ``=`` and ``MSG: pkg/Name``, in rosbag2's order), message encoding
 ``cdr``, channel metadata ``offered_qos_profiles``; zstd-compressed chunks. ``log_time`` is the
@@ -75,7 +75,7 @@ QUADNN_TOPICS: dict[str, str] = {
     "/clock": "rosgraph_msgs/msg/Clock",
     "/parameter_events": "rcl_interfaces/msg/ParameterEvent",
 }
-#: Topics whose publishers are known to be reliable (DESIGN.md section 7 and the sim node):
+#: Topics whose publishers are known to be reliable (docs/design.md section 7 and the sim node):
 #: recorded reliably. Everything else is subscribed best-effort, which matches any publisher.
 RELIABLE_TOPICS = frozenset({"/cmd/wrench", "/sim/ground_truth", "/sim/disturbance", "/clock",
                              "/parameter_events", "/quadnn/tick"})
