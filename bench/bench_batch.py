@@ -28,10 +28,10 @@ from pathlib import Path
 
 import numpy as np
 
+from quadnn_core.controllers.registry import controller_config
 from quadnn_core.sim.batch import BatchRun, check_run, simulate_batch
 from quadnn_core.trajectories import make_trajectory
 from quadnn_tools.params_files import deep_merge, load_scenario, resolve_run
-from quadnn_tools.sweep import controller_config
 
 
 def loadavg() -> str:
@@ -55,8 +55,8 @@ def setup(scenario: str, controller: str, batch: int, duration: float, grid: boo
             cell = b % 100
             params = deep_merge(params, {"network": {"h_p": float(gains[cell // 10]),
                                                      "h_v": float(gains[cell % 10])}})
-        cfg = controller_config(controller, params, run.controller_source)
-        runs.append(BatchRun(run.airframe, cfg, traj, run.sim, b, name=controller))
+        cfg = controller_config(controller, params, source=run.controller_source)
+        runs.append(BatchRun(run.airframe, cfg, traj, run.sim, b, kind=controller))
     return runs
 
 

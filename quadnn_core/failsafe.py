@@ -43,8 +43,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from quadnn_core.config import param
-from quadnn_core.controllers.gnn_config import GNNControllerConfig
-from quadnn_core.controllers.nn_config import NNControllerConfig, NNGains, VehicleModel
+from quadnn_core.controllers.base import Controller
+from quadnn_core.controllers.nn_config import NNGains, VehicleModel
 from quadnn_core.so3 import expm_so3, yaw_of
 from quadnn_core.types import Command
 
@@ -234,22 +234,11 @@ class Failsafe:
         default_factory=lambda: deque(maxlen=SENT_KEPT), repr=False, compare=False)
 
     @classmethod
-    def for_controller(cls, params: FailsafeParams, controller: object) -> Failsafe:
-        """A failsafe whose dead reckoning uses the model a law believes.
-
-        ``controller`` is a law from :mod:`quadnn_core.controllers` (its ``config``): the
-        inertia is its ``model.inertia``; the board damping is the NN law's
-        ``gains.board_damping(model)`` when ``gains.damping == "onboard"`` (else zero) or the
-        geometric law's ``gains.board_part()``. Anything else gets the defaults.
-        """
-        cfg = getattr(controller, "config", None)
-        if isinstance(cfg, NNControllerConfig):
-            g = cfg.gains
-            board = g.board_damping(cfg.model) if g.damping == "onboard" else (0.0, 0.0, 0.0)
-            return cls(params, inertia=cfg.model.inertia, board_damping=board)
-        if isinstance(cfg, GNNControllerConfig):
-            return cls(params, inertia=cfg.model.inertia, board_damping=cfg.gains.board_part())
-        return cls(params)
+    def for_controller(cls, params: FailsafeParams, controller: Controller) -> Failsafe:
+        """A failsafe whose dead reckoning uses the model and the board damping a law
+        believes (its ``model.inertia`` and ``board_damping``)."""
+        return cls(params, inertia=controller.model.inertia,
+                   board_damping=controller.board_damping)
 
     def reset(self) -> None:
         """Back to NOMINAL (an operator's decision after a disarm); forgets the attitude."""

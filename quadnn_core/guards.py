@@ -172,57 +172,47 @@ class GuardedStep:
     Attributes
     ----------
     guarded : the guarded command (always finite and within the limits).
-    integrated : the adaptive state advanced by ``dt`` (else it is as before the step).
+    kept : the update this sample computed stays pending (else it was discarded: anti-windup,
+        a non-finite command or frozen adaptation).
     """
 
     guarded: GuardedCommand
-    integrated: bool
+    kept: bool
 
 
 def guarded_step(controller: Controller, state: VehicleState, reference: ReferenceSample,
-                 dt: float, limits: OutputLimits, *, adapt: bool = True,
+                 dt: float | None, limits: OutputLimits, *, adapt: bool = True,
                  substitute: Command | None = None,
                  substitute_name: str = "substitute") -> GuardedStep:
-    """One law step on the node's guarded path.
+    """One law step on the guarded path (docs/design.md section 9).
 
     Parameters
     ----------
-    controller : any law (:func:`~quadnn_core.controllers.registry.make_controller`); stepped
-        in place.
+    controller : any law (:mod:`quadnn_core.controllers.base`); stepped in place.
     state, reference : the sample (NED/FRD, SI).
-    dt : s, integration step of the adaptive laws (ignored unless ``adapt``).
+    dt : s since the previous sample, over which the law integrates its pending update (None:
+        nothing is integrated).
     limits : output limits.
-    adapt : integrate the adaptive laws (False: the law is evaluated with ``dt = 0`` and its
-        state restored, as when adaptation is frozen or the tick's dt was refused).
+    adapt : keep the update this sample computes (False: frozen adaptation).
     substitute, substitute_name : what replaces a non-finite command (see
         :func:`guard_command`).
 
     Returns
     -------
-    GuardedStep. The controller's adaptive state is restored to its pre-step snapshot unless
-    ``integrated``: that happens only with ``adapt`` and a finite, unclamped command. Its
-    diagnostics (``controller.last``: weight norms, ``d_hat``) always describe the state kept
-    (after a refused integration the law is evaluated once more with ``dt = 0``).
+    GuardedStep. The law's new update is discarded unless ``adapt`` and the command is finite
+    and unclamped (anti-windup: a saturated tick teaches the law nothing).
     """
-    snapshot = controller.snapshot()
     try:
         with np.errstate(all="ignore"):  # a non-finite result is reported by the guard
-            raw = controller.step(state, reference, float(dt) if adapt else 0.0)
+            raw = controller.step(state, reference, dt)
         g = guard_command(raw, limits, substitute, substitute_name)
     except (ArithmeticError, ValueError) as exc:
         g = _substituted(f"the law raised {type(exc).__name__}: {exc}", limits, substitute,
                          substitute_name)
-    integrated = adapt and not g.clamped and not g.nonfinite
-    if not integrated:
-        controller.restore(snapshot)
-        if adapt:  # re-evaluate at dt = 0 so that `controller.last` describes the kept state
-            try:
-                with np.errstate(all="ignore"):
-                    controller.step(state, reference, 0.0)
-            except (ArithmeticError, ValueError):
-                pass  # already reported through `g`
-            controller.restore(snapshot)
-    return GuardedStep(g, integrated)
+    kept = adapt and not g.clamped and not g.nonfinite
+    if not kept:
+        controller.discard_pending()
+    return GuardedStep(g, kept)
 
 
 def hold_substitute(params: FailsafeParams, hover_thrust: float) -> tuple[Command, str]:

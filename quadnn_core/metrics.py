@@ -144,11 +144,12 @@ def metrics_of(log: SimLog, scenario_metrics: dict[str, Any] | None = None) -> d
     m["status"] = log.status.value
     m.update({k: v for k, v in log.meta.items() if k in ("scenario", "seed", "controller")})
     m["rejections"] = log.meta.get("estimator_rejections", {})
-    transitions = log.meta.get("failsafe_transitions", [])
+    transitions: list[Any] = list(log.meta.get("failsafe_transitions", []))  # type: ignore[call-overload]
     m["failsafe_transitions"] = transitions
     holds = [tr[0] for tr in transitions if tr[2] == "hold"]
     m["failsafe_at_s"] = holds[0] if holds else None
     t_fault = log.meta.get("first_fault_s")
-    after = log.t >= float(t_fault) if t_fault is not None else np.zeros(len(log.t), dtype=bool)
+    after = (log.t >= float(t_fault) if isinstance(t_fault, int | float)
+             else np.zeros(len(log.t), dtype=bool))
     m["max_err_after_fault_m"] = float(log.error_norm[after].max()) if after.any() else None
     return m

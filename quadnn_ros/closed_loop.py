@@ -94,9 +94,8 @@ def reference_params(trajectory: dict[str, Any]) -> dict[str, Any]:
 
 def nominal_model(run: RunConfig, controller: str) -> VehicleModel:
     """The controller's believed model (what :func:`simulate` logs ``d`` against)."""
-    ctrl = make_controller(controller, run.controller_params, source=run.controller_source)
-    cfg = getattr(ctrl, "config", None)
-    return getattr(cfg, "model", None) or VehicleModel()
+    return make_controller(controller, run.controller_params,
+                           source=run.controller_source).model
 
 
 @dataclass(frozen=True)

@@ -4,7 +4,7 @@
 configuration is rebuilt from the parameters the recorder stored in the bag (metadata record
 ``ros_parameters:/quadnn_controller``; ``--params FILE`` instead, ``--set KEY=VALUE`` on top) with
 :func:`quadnn_core.control.settings.settings_from_values`, the function the node builds its own
-with; a :class:`~quadnn_core.control.stack.ControlLoop` (the node's estimator, failsafe, guarded
+with; a :class:`~quadnn_core.control.loop.ControlLoop` (the node's estimator, failsafe, guarded
 law and reference) is fed the recorded mocap poses through
 :func:`msg_bridge.messages.pose_from_msg`, and ticked at the stamp of every recorded
 ``/cmd/wrench``. Before the tick at ``t`` it receives, in the order recorded, the poses the node
@@ -26,7 +26,7 @@ as long as the recorder received every pose the node did (the pose topic is best
 frame one of them lost shows up as a mismatch). Without it the rule is exact for lockstep bags
 of latency-free mocap (the sim publishes every frame stamped up to a tick before the tick).
 The node's ticks that published nothing (before the first pose) are not in the bag and need not
-be: the node does not integrate across them (:class:`~quadnn_core.control.stack.ControlLoop`).
+be: the node does not integrate across them (:class:`~quadnn_core.control.loop.ControlLoop`).
 
 **Playback** (``quadnn replay BAG`` without ``--check``) publishes the bag over DDS: it is
 rclpy code, :mod:`quadnn_ros.playback`.
@@ -48,6 +48,7 @@ import yaml
 from msg_bridge.bag import Bag, BagError, open_bag
 from msg_bridge.encoding import PARAMETERS_RECORD
 from quadnn_core.config import ConfigError, flatten
+from quadnn_core.control.loop import ControlLoop, TickOutput
 from quadnn_core.control.settings import (
     NODE_NAME,
     Settings,
@@ -58,7 +59,6 @@ from quadnn_core.control.settings import (
     settings_from_values,
     structural_names,
 )
-from quadnn_core.control.stack import ControlLoop, TickOutput
 
 CONTROLLER_NODE = f"/{NODE_NAME}"
 WRENCH_FIELDS = ("force.x", "force.y", "force.z", "torque.x", "torque.y", "torque.z")
@@ -254,7 +254,7 @@ def check_bag(path: Path | str, *, overrides: Mapping[str, Any] | None = None,
     if events:
         report.notes.append(f"applying {len(events)} recorded parameter change(s) of "
                             f"{CONTROLLER_NODE}")
-    loop = ControlLoop(settings)
+    loop = ControlLoop.from_settings(settings)
     # which poses each tick had: the node's /quadnn/tick (exact), else their stamps (lockstep)
     used: dict[int, int] = {}
     version: dict[int, int] = {}  # tick stamp -> live changes the node had accepted by then

@@ -57,16 +57,11 @@ import numpy as np
 import yaml
 
 from quadnn_core.config import ConfigError, flatten
-from quadnn_core.controllers.gnn_config import GNNControllerConfig
-from quadnn_core.controllers.nn_config import NNControllerConfig
 from quadnn_core.controllers.registry import (
     CONTROLLERS,
-    GNN_SECTION,
-    IA_SECTION,
-    NODE_KEYS,
-    gnn_config,
-    ia_config,
-    nn_config,
+    controller_config,
+    controller_keys,
+    kind,
 )
 from quadnn_core.sim.batch import (
     RERUN_KEY,
@@ -151,27 +146,10 @@ class Cell:
     fallback: str = ""  # why the batch refused the cell's runs (engine "sequential")
 
 
-def controller_keys(kind: str, ctrl_keys: set[str]) -> set[str]:
-    """The keys of the controller params block that configure ``kind`` (the rest it ignores).
-
-    ``gnn`` reads its ``gnn`` section and the shared ``model``; ``ia`` the NN law's keys and its
-    ``ia`` section; ``nn`` / ``nn_off`` the NN law's. Node-level keys (``estimator``,
-    ``failsafe``, ``control_rate``, ...) configure the ROS node, not ``simulate()``: its
-    estimator, failsafe and rates are ``sim.`` keys.
-    """
-    def section(k: str) -> str:
-        return k.split(".", 1)[0]
-
-    if kind == "gnn":
-        return {k for k in ctrl_keys if section(k) in (GNN_SECTION, "model")}
-    skip = {GNN_SECTION} if kind == "ia" else {GNN_SECTION, IA_SECTION}
-    return {k for k in ctrl_keys if section(k) not in NODE_KEYS and section(k) not in skip}
-
-
-def _resolve_key(key: str, kind: str, ctrl_keys: set[str], air_keys: set[str],
+def _resolve_key(key: str, law: str, ctrl_keys: set[str], air_keys: set[str],
                  sim_keys: set[str]) -> str:
-    """The full dotted key for controller ``kind`` (``h_p`` -> ``network.h_p``, ``gains.k_R``
-    -> ``gnn.gains.k_R`` for gnn, when unique); ConfigError if unknown or ignored by ``kind``."""
+    """The full dotted key for controller ``law`` (``h_p`` -> ``network.h_p``, ``gains.k_R``
+    -> ``gnn.gains.k_R`` for gnn, when unique); ConfigError if unknown or ignored by ``law``."""
     if key.startswith("sim."):
         if key[4:] not in sim_keys:
             raise ConfigError(_SRC, key, "unknown sim parameter (known: "
@@ -182,8 +160,8 @@ def _resolve_key(key: str, kind: str, ctrl_keys: set[str], air_keys: set[str],
             raise ConfigError(_SRC, key, "unknown airframe parameter (known: "
                               f"{', '.join(sorted(air_keys))})")
         return key
-    scope = controller_keys(kind, ctrl_keys)
-    own = {"gnn": GNN_SECTION, "ia": IA_SECTION}.get(kind)
+    scope = controller_keys(law, ctrl_keys)
+    own = kind(law).section
     for full in (key, f"{own}.{key}" if own else None):
         if full in scope:
             return full
@@ -193,7 +171,7 @@ def _resolve_key(key: str, kind: str, ctrl_keys: set[str], air_keys: set[str],
     if hits:
         why = f"ambiguous ({', '.join(hits)})"
     elif key in ctrl_keys or any(k.endswith("." + key) for k in ctrl_keys):
-        why = f"not a parameter of controller {kind!r} (it would be ignored)"
+        why = f"not a parameter of controller {law!r} (it would be ignored)"
     else:
         why = "unknown controller parameter"
     raise ConfigError(_SRC, key, f"{why}; use a dotted key such as network.h_p, gains.beta, "
@@ -206,20 +184,6 @@ def _like(base: Any, v: Any) -> Any:
     if isinstance(base, float) and isinstance(v, int) and not isinstance(v, bool):
         return float(v)
     return v
-
-
-def controller_config(kind: str, params: dict[str, Any], source: str
-                      ) -> NNControllerConfig | GNNControllerConfig:
-    """The controller config of ``kind`` (one of :data:`SWEEP_CONTROLLERS`)."""
-    if kind == "gnn":
-        return gnn_config(params, source=source)
-    if kind == "ia":
-        return ia_config(params, source=source)
-    cfg = nn_config(params, source=source)
-    if kind == "nn_off":
-        cfg = dataclasses.replace(cfg, adaptation=dataclasses.replace(cfg.adaptation,
-                                                                       enabled=False))
-    return cfg
 
 
 @dataclasses.dataclass(frozen=True)
@@ -275,11 +239,11 @@ def make_plan(spec: dict[str, Any]) -> Plan:
         try:
             run = resolve_run(dataclasses.replace(sc, airframe=air, sim=simo),
                               sim_overrides=over)
-            cfg = controller_config(spec["controller"], ctrl, run.controller_source)
+            cfg = controller_config(spec["controller"], ctrl, source=run.controller_source)
         except ConfigError as exc:
             cells.append(Cell(index, values, reason=f"parameter '{exc.key}': {exc.message}"))
             continue
-        runs = tuple(BatchRun(run.airframe, cfg, traj, run.sim, seed, name=spec["controller"])
+        runs = tuple(BatchRun(run.airframe, cfg, traj, run.sim, seed, kind=spec["controller"])
                      for seed in range(spec["seeds"]))
         try:
             check_run(runs[0], index)

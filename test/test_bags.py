@@ -3,7 +3,7 @@
 The golden bags of ``test/data/`` are real closed-loop flights (``make golden``,
 :mod:`quadnn_ros.golden`): controller, sim and recorder over DDS, ``clelia_mass`` for 10 s, one
 per controller. ``quadnn replay --check`` recomputes every recorded command from the recorded
-poses and parameters with the node's own code (:class:`quadnn_core.control.stack.ControlLoop`).
+poses and parameters with the node's own code (:class:`quadnn_core.control.loop.ControlLoop`).
 """
 
 from __future__ import annotations

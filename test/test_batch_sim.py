@@ -73,7 +73,7 @@ class Case:
         rng: np.random.Generator | int = (
             np.random.default_rng(self.seed) if self.as_generator else self.seed)
         return BatchRun(self.airframe(), self.controller().config, self.traj,
-                        self.sim_config(), rng)
+                        self.sim_config(), rng, kind=self.kind)
 
     def sequential(self) -> SimLog:
         return simulate(Airframe(self.airframe()), self.controller(), self.traj,
@@ -291,7 +291,7 @@ def test_absurd_inputs_saturate_the_adaptation_as_in_simulate() -> None:
 
 
 def test_simulate_run_flies_any_configuration_with_simulate() -> None:
-    gnn = dataclasses.replace(Case(base="clelia_mass").batch_run(),
+    gnn = dataclasses.replace(Case(base="clelia_mass").batch_run(), kind="gnn",
                               controller=gnn_config(scenario("clelia_mass").controller_params),
                               sim=dataclasses.replace(scenario("clelia_mass").sim, duration=0.5))
     log = simulate_run(gnn, log_every=3)
@@ -312,8 +312,8 @@ def test_unsupported_configurations_are_refused_by_name(change: Any, field: str)
     if change == "faults":
         run = dataclasses.replace(run, faults=FaultSchedule.parse(["drops:0.5"]))
     elif change == "gnn":
-        run = dataclasses.replace(run, controller=gnn_config(scenario("clelia_wind")
-                                                             .controller_params))
+        run = dataclasses.replace(run, kind="gnn", controller=gnn_config(
+            scenario("clelia_wind").controller_params))
     with pytest.raises(NotImplementedError, match=field.replace(".", r"\.")):
         simulate_batch([run])
 

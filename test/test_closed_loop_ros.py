@@ -87,7 +87,7 @@ def test_ros_closed_loop_tracks_clelia_mass_like_the_core_only_run(tmp_path: Pat
 @needs_controller
 def test_ros_closed_loop_is_deterministic_for_a_seed(tmp_path: Path) -> None:
     # lockstep: the sim publishes every frame stamped up to a tick before that tick's clock,
-    # and the controller takes its whole pose queue at the tick (quadnn_core.control.stack), so the
+    # and the controller takes its whole pose queue at the tick (quadnn_core.control.loop), so the
     # commands are a function of the seed (replay --check relies on the same property)
     from quadnn_ros.closed_loop import read_flight, run_closed_loop
 

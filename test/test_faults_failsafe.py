@@ -330,7 +330,6 @@ def test_failsafe_for_a_law_takes_the_model_and_board_the_law_assumes() -> None:
     assert Failsafe.for_controller(FailsafeParams(), ctl).board_damping == NO_BOARD
     gnn = make_controller("gnn", block)
     assert Failsafe.for_controller(FailsafeParams(), gnn).board_damping == BOARD
-    assert Failsafe.for_controller(FailsafeParams(), object()) == Failsafe(FailsafeParams())
 
 
 def test_observations_are_checked_and_nonfinite_ones_ignored() -> None:

@@ -120,20 +120,16 @@ class _Raising:
     name = "raising"
 
     def __init__(self) -> None:
-        self.state = 0
+        self.pending: int | None = 1  # an update left by an earlier sample
+        self.discarded = 0
 
-    def step(self, state: object, reference: object, dt: float) -> Command:
-        self.state += 1  # half-updated state, as an exception mid-adaptation leaves it
+    def step(self, state: object, reference: object, dt: float | None) -> Command:
+        self.pending = None  # integrated (or dropped) before the command is computed
         raise OverflowError("(34, 'Numerical result out of range')")
 
-    def reset(self) -> None:
-        self.state = 0
-
-    def snapshot(self) -> int:
-        return self.state
-
-    def restore(self, snapshot: int) -> None:
-        self.state = snapshot
+    def discard_pending(self) -> None:
+        self.pending = None
+        self.discarded += 1
 
 
 def _nn_held_off_the_reference() -> tuple[Any, VehicleState, ReferenceSample]:
@@ -142,10 +138,12 @@ def _nn_held_off_the_reference() -> tuple[Any, VehicleState, ReferenceSample]:
     return ctrl, x, ReferenceSample(np.array([0.0, 0.0, -1.0]))
 
 
-def test_an_unclamped_step_integrates_the_adaptive_laws() -> None:
+def test_an_unclamped_step_keeps_its_update_and_the_next_one_integrates_it() -> None:
     ctrl, x, ref = _nn_held_off_the_reference()
-    step = guarded_step(ctrl, x, ref, 0.02, LIMITS)
-    assert step.integrated and not step.guarded.clamped
+    step = guarded_step(ctrl, x, ref, None, LIMITS)
+    assert step.kept and not step.guarded.clamped
+    assert not ctrl.state.theta_hat_T.any() and ctrl.state.pending is not None
+    guarded_step(ctrl, x, ref, 0.02, LIMITS)
     assert np.abs(ctrl.state.theta_hat_T).max() > 0.0
 
 
@@ -154,25 +152,27 @@ def test_a_clamped_step_does_not_wind_up_and_reports_the_kept_state() -> None:
     low = OutputLimits(thrust_max=2.0)  # below m g = 2.42 N: every step saturates
     for _ in range(5):
         step = guarded_step(ctrl, x, ref, 0.02, low)
-        assert step.guarded.clamped and not step.integrated and step.guarded.command.T == 2.0
+        assert step.guarded.clamped and not step.kept and step.guarded.command.T == 2.0
+        assert ctrl.state.pending is None
     assert not ctrl.state.theta_hat_T.any() and not ctrl.state.psi_hat.any()
-    assert ctrl.last.theta_norms.tolist() == [0.0, 0.0, 0.0]  # diagnostics of the kept state
+    assert ctrl.diagnostics().weight_norms.tolist() == [0.0, 0.0, 0.0]
 
 
-def test_frozen_adaptation_evaluates_the_law_without_integrating() -> None:
+def test_frozen_adaptation_evaluates_the_law_without_keeping_its_update() -> None:
     ctrl, x, ref = _nn_held_off_the_reference()
-    step = guarded_step(ctrl, x, ref, 0.02, LIMITS, adapt=False)
-    assert not step.integrated and step.guarded.command.T > 0.0
+    for _ in range(3):
+        step = guarded_step(ctrl, x, ref, 0.02, LIMITS, adapt=False)
+        assert not step.kept and step.guarded.command.T > 0.0
     assert not ctrl.state.theta_hat_T.any()
 
 
-def test_a_law_that_raises_is_substituted_and_its_state_restored() -> None:
+def test_a_law_that_raises_is_substituted_and_keeps_no_update() -> None:
     law = _Raising()
     sub = Command(2.3, np.zeros(3))
     step = guarded_step(law, VehicleState.at_rest(np.zeros(3)),  # type: ignore[arg-type]
                         ReferenceSample(np.zeros(3)), 0.02, LIMITS, substitute=sub,
                         substitute_name="hold")
     g = step.guarded
-    assert not step.integrated and law.state == 0
+    assert not step.kept and law.pending is None and law.discarded == 1
     assert g.substituted == "hold" and g.command.T == 2.3
     assert g.nonfinite.startswith("the law raised OverflowError")

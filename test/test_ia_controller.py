@@ -22,13 +22,15 @@ def test_ia_estimate_integrates_beta_zp_plus_zv_with_leakage() -> None:
     assert isinstance(ia, NNAdaptiveController) and ia.name == "ia"
     d_hat = np.zeros(3)
     dt = 1e-3
+    e_prev = None
     for _ in range(50):
         x, r = state_ref(rng)
-        e = ia.bracket(x, r)[3]
+        if e_prev is not None:  # the previous sample's update, over dt (Proj = identity)
+            d_hat = d_hat + dt * 10.0 * (e_prev - 0.01 * d_hat)
+        e_prev = ia.bracket(x, r)[3]  # e does not depend on the estimate
         ia.step(x, r, dt)
-        # the command used the estimate before this update
+        # the command used the estimate after integrating the previous sample's update
         np.testing.assert_allclose(ia.last.d_hat, d_hat, rtol=0, atol=1e-12)
-        d_hat = d_hat + dt * 10.0 * (e - 0.01 * d_hat)  # inside the bound: Proj = identity
         np.testing.assert_allclose(ia.state.theta_hat_T[:, 0], d_hat, rtol=0, atol=1e-12)
 
 

@@ -13,6 +13,8 @@ dependency. Layers (README, "Layout"):
 from __future__ import annotations
 
 import ast
+import re
+import subprocess
 from collections import defaultdict
 from pathlib import Path
 
@@ -141,8 +143,6 @@ def test_the_checks_catch_an_upward_import_and_a_circle(tmp_path: Path) -> None:
 def test_the_code_cites_only_documents_in_the_repository() -> None:
     # Given every tracked source and params file, then none cites the design notes that live
     # outside the repository (docs/design.md is the design document).
-    import subprocess
-
     tracked = subprocess.run(["git", "ls-files", "*.py", "*.yaml", "*.md"], cwd=ROOT,
                              capture_output=True, text=True, check=True).stdout.split()
     assert (ROOT / "docs" / "design.md").is_file()
@@ -150,3 +150,34 @@ def test_the_code_cites_only_documents_in_the_repository() -> None:
            for i, line in enumerate((ROOT / rel).read_text(encoding="utf-8").splitlines(), 1)
            if "DESIGN.md" in line and rel != "test/test_layers.py"]
     assert not bad, "cites DESIGN.md (not in the repository): " + ", ".join(bad)
+
+
+#: Where a controller's name may be compared: its registry and the controllers' own modules.
+NAME_BRANCH_ALLOWED = ("quadnn_core/controllers/",)
+CONTROLLER_NAMES = ("nn", "nn_off", "ia", "gnn")
+_BRANCH = re.compile(
+    r"""(==|!=|\bin\b|\bis\b)\s*\(?\s*["'](""" + "|".join(CONTROLLER_NAMES) + r""")["']"""
+    r"""|["'](""" + "|".join(CONTROLLER_NAMES) + r""")["']\s*(==|!=)""")
+
+
+def test_no_code_outside_the_controllers_branches_on_a_controller_name() -> None:
+    # Given every first-party module outside the controllers package, then none compares a
+    # value with a controller's name (the contract and the registry answer such questions).
+    tracked = subprocess.run(["git", "ls-files", *LAYERS], cwd=ROOT, capture_output=True,
+                             text=True, check=True).stdout.split()
+    bad = []
+    for rel in tracked:
+        if not rel.endswith(".py") or rel.startswith(NAME_BRANCH_ALLOWED):
+            continue
+        for i, line in enumerate((ROOT / rel).read_text(encoding="utf-8").splitlines(), 1):
+            code = line.split("#", 1)[0]
+            if _BRANCH.search(code):
+                bad.append(f"{rel}:{i}: {line.strip()}")
+    assert not bad, "branching on a controller name outside quadnn_core/controllers:\n" + \
+        "\n".join(bad)
+
+
+@pytest.mark.parametrize("line", ['if kind == "gnn":', "x = 1 if name != 'ia' else 2",
+                                  'if law in ("nn", "ia"):', 'ok = "nn_off" == kind'])
+def test_the_branch_check_catches_a_comparison_with_a_name(line: str) -> None:
+    assert _BRANCH.search(line)

@@ -163,7 +163,9 @@ def test_fused_adaptive_update_equals_rowwise_projection(seed: int) -> None:
     Lam = np.outer(e, W) - ac.k1 * th0
     P, active = smooth_projection_rows(Lam, th0, ac.theta_B, ac.theta_eps1, ac.theta_eps2)
     expected = th0 + dt * ac.K_theta * P
-    c.step(x, r, dt)
+    c.step(x, r, None)  # the update of this sample is pending ...
+    np.testing.assert_array_equal(c.state.theta_hat_T, th0)
+    c.step(x, r, dt)  # ... and integrated over dt at the next one
     assert active.tolist() == [False, True, True]
     np.testing.assert_allclose(c.state.theta_hat_T, expected, rtol=0, atol=1e-15)
 

@@ -24,7 +24,6 @@ from __future__ import annotations
 import dataclasses
 import math
 from functools import cache
-from typing import Any
 
 import numpy as np
 import pytest
@@ -84,18 +83,6 @@ def fresh(kind: str) -> Controller:
     ctrl = controller(kind)
     ctrl.reset()
     return ctrl
-
-
-def same_state(a: Any, b: Any) -> bool:
-    """Adaptive states equal field by field (NaN equal to NaN)."""
-    for f in dataclasses.fields(a):
-        x, y = getattr(a, f.name), getattr(b, f.name)
-        if isinstance(x, np.ndarray):
-            if not np.array_equal(x, y, equal_nan=True):
-                return False
-        elif x != y and not (isinstance(x, float) and math.isnan(x) and math.isnan(y)):
-            return False
-    return True
 
 
 # -- estimator --------------------------------------------------------------------------------
@@ -228,7 +215,7 @@ def test_a_nonfinite_yaw_reference_gives_the_geometric_law_a_nonfinite_command_n
     substitute, name = hold_substitute(FailsafeParams(), 2.4)
     step = guarded_step(fresh("gnn"), x, ref, 0.02, LIMITS, adapt=True, substitute=substitute,
                         substitute_name=name)
-    assert step.guarded.substituted == "hold" and not step.integrated
+    assert step.guarded.substituted == "hold" and not step.kept
     assert step.guarded.command.T == pytest.approx(0.97 * 2.4)
 
 
@@ -247,9 +234,9 @@ def test_the_guarded_path_never_raises_and_never_returns_a_nonfinite_command(
         kind: str, xr: tuple[VehicleState, ReferenceSample], dt: float, adapt: bool,
         hover: float) -> None:
     ctrl = fresh(kind)
-    ctrl.step(VehicleState.at_rest(np.array([0.2, 0.0, -1.0])),  # move off the zero state
-              ReferenceSample(np.array([0.0, 0.0, -1.0])), 0.02)
-    before = ctrl.snapshot()
+    x0 = VehicleState.at_rest(np.array([0.2, 0.0, -1.0]))  # off the reference: an update
+    for _ in range(2):
+        ctrl.step(x0, ReferenceSample(np.array([0.0, 0.0, -1.0])), 0.02)
     substitute, name = hold_substitute(FailsafeParams(), hover)
     step = guarded_step(ctrl, *xr, dt, LIMITS, adapt=adapt, substitute=substitute,
                         substitute_name=name)
@@ -259,10 +246,13 @@ def test_the_guarded_path_never_raises_and_never_returns_a_nonfinite_command(
     assert (np.abs(cmd.tau) <= np.array(LIMITS.torque_max)).all()
     if step.guarded.nonfinite:
         assert step.guarded.substituted in ("hold", "zero")
-    if not step.integrated:
-        assert same_state(ctrl.snapshot(), before)
+    after = ctrl.snapshot()
+    if step.kept:
+        assert adapt and not step.guarded.clamped and not step.guarded.nonfinite
     else:
-        assert adapt and not step.guarded.clamped
+        assert after.pending is None
+    weights = [v for v in vars(after).values() if isinstance(v, np.ndarray)]
+    assert all(np.isfinite(w).all() for w in weights)
 
 
 @pytest.mark.parametrize("kind", ["nn", "ia"])

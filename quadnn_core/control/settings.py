@@ -26,17 +26,7 @@ from dataclasses import dataclass
 from typing import Any, TypeVar
 
 from quadnn_core.config import ConfigError, ParamSpec, from_mapping, param, specs
-from quadnn_core.controllers.gnn_config import GNNControllerConfig
-from quadnn_core.controllers.nn_config import NNControllerConfig
-from quadnn_core.controllers.registry import (
-    CONTROLLERS,
-    GNN_SECTION,
-    IA_SECTION,
-    IAConfig,
-    gnn_config,
-    ia_config,
-    nn_config,
-)
+from quadnn_core.controllers.registry import CONTROLLERS, REGISTRY, param_groups
 from quadnn_core.estimation import EstimatorParams
 from quadnn_core.failsafe import FailsafeParams
 from quadnn_core.guards import OutputLimits
@@ -104,6 +94,26 @@ class ReferenceSelect:
 
 
 @dataclass(frozen=True)
+class LoopParams:
+    """What the stack needs besides the law and the reference.
+
+    Attributes
+    ----------
+    estimator, failsafe, limits : the estimator's gates, the failsafe's timeouts and HOLD
+        command, the output box.
+    control_rate : Hz, the nominal tick rate (the hover low-pass step when a tick's dt is
+        unknown).
+    max_stamp_offset : s, a pose stamped further than this from ``now`` is rejected.
+    """
+
+    estimator: EstimatorParams
+    failsafe: FailsafeParams
+    limits: OutputLimits
+    control_rate: float
+    max_stamp_offset: float = 0.5
+
+
+@dataclass(frozen=True)
 class Settings:
     """One validated, complete configuration of the node (built by :func:`build_settings`)."""
 
@@ -114,6 +124,11 @@ class Settings:
     limits: OutputLimits
     block: Mapping[str, Any]  # the controller params block, nested as in controller.yaml
     trajectory: Trajectory
+
+    def loop_params(self) -> LoopParams:
+        """The control stack's settings (:class:`~quadnn_core.control.loop.ControlLoop`)."""
+        return LoopParams(self.estimator, self.failsafe, self.limits, self.node.control_rate,
+                          self.node.max_stamp_offset)
 
 
 #: Default of the deprecated top-level ``stale_timeout`` (and of ``failsafe.stale_timeout``).
@@ -161,15 +176,9 @@ def reference_specs() -> dict[str, tuple[ParamSpec, tuple[str, ...]]]:
     return out
 
 
-def gnn_sections() -> list[tuple[str, type]]:
-    """``(prefix, dataclass)`` of the geometric NN's sections except the shared ``model``."""
-    return [(f"{GNN_SECTION}.{f.name}.", f.default_factory)  # type: ignore[misc]
-            for f in dataclasses.fields(GNNControllerConfig) if f.name != "model"]
-
-
 def block_classes() -> list[tuple[str, type]]:
-    """``(prefix, dataclass)`` of the controller params block (every law's gains)."""
-    return [("", NNControllerConfig), (f"{IA_SECTION}.", IAConfig), *gnn_sections()]
+    """``(prefix, dataclass)`` of the controller params block (every registered law's gains)."""
+    return param_groups()
 
 
 def block_names() -> list[str]:
@@ -254,9 +263,8 @@ def build_settings(value: Callable[[str], Any]) -> Settings:
         FAILSAFE_PREFIX, lambda: _read(FailsafeParams, FAILSAFE_PREFIX, get)))
     limits = _prefixed(LIMITS_PREFIX, lambda: _read(OutputLimits, LIMITS_PREFIX, get))
     block = nest({n: get(n) for n in block_names()})
-    nn_config(block, source=NODE_NAME)
-    ia_config(block, source=NODE_NAME)
-    gnn_config(block, source=NODE_NAME)
+    for law in REGISTRY.values():
+        law.config(block, source=NODE_NAME)
     kind = _prefixed(REFERENCE_PREFIX,
                      lambda: _read(ReferenceSelect, REFERENCE_PREFIX, get)).type
     fields = {s.key: get(f"{REFERENCE_PREFIX}{s.key}") for s in specs(TRAJECTORIES[kind])}
@@ -284,6 +292,7 @@ def settings_from_values(values: Mapping[str, Any], *, source: str = NODE_NAME) 
 
 __all__ = [
     "NODE_NAME",
+    "LoopParams",
     "NodeConfig",
     "ReferenceSelect",
     "Settings",

@@ -53,12 +53,13 @@ Weight laws, with ``e = e_v + c1 e_x`` (force) or ``e = e_Omega + c2 e_R`` (mome
 ``Proj`` is :func:`~quadnn_core.controllers.projection.smooth_projection` on the vectorised
 matrix with bound ``B`` (``W_bound`` or ``V_bound``) and boundary layer ``proj_margin B``.
 
-Discretisation: the command is computed from the current weights, then the weight laws are
-integrated over ``dt`` by explicit Euler, followed by a radial guard that rescales a matrix whose
-Frobenius norm exceeds ``B (1 + proj_margin)`` back onto that sphere (as in
-:mod:`~quadnn_core.controllers.nn_adaptive`); guard activations are counted. ``T`` is not
-clipped (the airframe's allocation clips rotor thrusts). Written on Python floats where the
-algebra is 3-vectors: numpy's per-call overhead dominates at that size and this runs at 1 kHz.
+Discretisation (the contract of :mod:`quadnn_core.controllers.base`): the weight-law update of the
+previous sample is integrated over ``dt`` by explicit Euler, followed by a radial guard that
+rescales a matrix whose Frobenius norm exceeds ``B (1 + proj_margin)`` back onto that sphere (as in
+:mod:`~quadnn_core.controllers.nn_adaptive`); guard activations are counted; the command is then
+computed from the new weights. ``T`` is not clipped (the airframe's allocation clips rotor
+thrusts). Written on Python floats where the algebra is 3-vectors: numpy's per-call overhead
+dominates at that size and this runs at 1 kHz.
 """
 
 from __future__ import annotations
@@ -69,11 +70,13 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from quadnn_core.controllers.base import Diagnostics
 from quadnn_core.controllers.gnn_config import (
     ForceNetworkConfig,
     GNNControllerConfig,
     MomentNetworkConfig,
 )
+from quadnn_core.controllers.nn_config import VehicleModel
 from quadnn_core.controllers.projection import smooth_projection
 from quadnn_core.types import Command, ReferenceSample, VehicleState
 
@@ -234,11 +237,14 @@ class GNNAdaptiveState:
     V_M: FloatArray
     guard_clips: int = 0
     steps: int = 0
+    #: The update the last sample left: ``(x_bar, z, sigma, e)`` of the force and the moment
+    #: network (arrays never written in place); None: nothing pending.
+    pending: tuple[FloatArray, ...] | None = None
 
     def copy(self) -> GNNAdaptiveState:
         """Independent deep copy."""
         return GNNAdaptiveState(self.W_f.copy(), self.V_f.copy(), self.W_M.copy(),
-                                self.V_M.copy(), self.guard_clips, self.steps)
+                                self.V_M.copy(), self.guard_clips, self.steps, self.pending)
 
 
 def _z3() -> FloatArray:
@@ -358,8 +364,40 @@ class GeometricNNController:
         return np.concatenate((state.R.ravel(), state.Omega, (1.0,)))
 
     # -- the law -------------------------------------------------------------------------------
-    def step(self, state: VehicleState, reference: ReferenceSample, dt: float) -> Command:
-        """Thrust (N) and body torque (N m, FRD) for this sample; then adapt over ``dt`` s.
+    @property
+    def model(self) -> VehicleModel:
+        return self.config.model
+
+    @property
+    def board_damping(self) -> Vec3:
+        return self._board
+
+    def diagnostics(self) -> Diagnostics:
+        last, cfg = self.last, self.config
+        return Diagnostics(last.d_hat, last.z_p, last.theta_norms,
+                           (cfg.force_network.W_bound, cfg.moment_network.W_bound, 0.0),
+                           0.0, 0.0, last.projection_active)
+
+    def discard_pending(self) -> None:
+        self.state.pending = None
+
+    def _integrate(self, dt: float | None) -> bool:
+        """The pending update over ``dt`` s (eqs. of the module docstring); True if a
+        projection acted."""
+        ad, cfg = self.state, self.config
+        pending, ad.pending = ad.pending, None
+        if pending is None or dt is None or not 0.0 < dt < math.inf:
+            return False
+        x_f, z_f, s_f, e_f, x_M, z_M, s_M, e_M = pending
+        a_f = self._adapt_network(ad.W_f, ad.V_f, cfg.force_network, x_f, z_f, s_f, e_f, dt)
+        a_M = self._adapt_network(ad.W_M, ad.V_M, cfg.moment_network, x_M, z_M, s_M, e_M, dt)
+        ad.steps += 1
+        return a_f or a_M
+
+    def step(self, state: VehicleState, reference: ReferenceSample,
+             dt: float | None) -> Command:
+        """Integrate the pending update over ``dt`` s (None: not), then thrust (N) and body
+        torque (N m, FRD) for this sample (:mod:`quadnn_core.controllers.base`).
 
         Raises
         ------
@@ -370,6 +408,7 @@ class GeometricNNController:
         gn = cfg.gains
         m, g = self._m, self._g
         j1, j2, j3 = self._J
+        active = self._integrate(dt)
         ad = self.state
         (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = state.R.tolist()
         vx, vy, vz = state.v.tolist()
@@ -434,15 +473,9 @@ class GeometricNNController:
 
         e_x, e_v = np.array(ex), np.array(ev)
         e_R, e_W = np.array(eR), np.array(eW)
-        active = False
-        if cfg.adaptation.enabled and dt > 0.0:
+        if cfg.adaptation.enabled:
             # e = e_v + c1 e_x (force), e_Omega + c2 e_R (moment)
-            a_f = self._adapt_network(ad.W_f, ad.V_f, cfg.force_network, x_f, z_f, s_f,
-                                      e_v + gn.c1 * e_x, dt)
-            a_M = self._adapt_network(ad.W_M, ad.V_M, cfg.moment_network, x_M, z_M, s_M,
-                                      e_W + gn.c2 * e_R, dt)
-            active = a_f or a_M
-            ad.steps += 1
+            ad.pending = (x_f, z_f, s_f, e_v + gn.c1 * e_x, x_M, z_M, s_M, e_W + gn.c2 * e_R)
         last = self.last
         last.z_p, last.e_v, last.e_R, last.e_Omega = e_x, e_v, e_R, e_W
         last.Delta_hat_x, last.Delta_hat_R, last.d_hat = Dx, DR, Dx / m

@@ -4,14 +4,15 @@ Frames: inertial NED, body FRD, ``R`` body->inertial (see :mod:`quadnn_core`). T
 tracks the virtual point ``p_delta = p_Q + delta R e3`` and lumps every unmodelled effect into
 ``d``, estimated online by an RBF network ``theta_hat^T W(nu)``.
 
-Discretisation: the command is computed from the current adaptive state; the adaptive laws are
-then integrated over ``dt`` by explicit Euler, followed by a radial guard that rescales any
-weight vector whose norm exceeds ``B + eps1`` back onto that sphere. The continuous projection
-keeps the norm inside ``B + eps1``; the guard makes the same bound hold exactly for the discrete
-scheme (explicit Euler alone can overshoot it at coarse ``dt``). Guard activations are counted.
-The adaptive laws saturate ``e`` (m/s) and ``dt`` (s) at :data:`ABSURD` = 1e30: an absurd finite
-state (~1e300 m) or dt (1e300 s) then cannot overflow their squares, and the guards keep the
-weights bounded; below that bound the arithmetic is unchanged (bit for bit).
+Discretisation (the contract of :mod:`quadnn_core.controllers.base`): the update computed at the
+previous sample is integrated over ``dt`` by explicit Euler, followed by a radial guard that
+rescales any weight vector whose norm exceeds ``B + eps1`` back onto that sphere. The continuous
+projection keeps the norm inside ``B + eps1``; the guard makes the same bound hold exactly for the
+discrete scheme (explicit Euler alone can overshoot it at coarse ``dt``). Guard activations are
+counted. The command is then computed from the updated state. The adaptive laws saturate ``e``
+(m/s) and ``dt`` (s) at :data:`ABSURD` = 1e30: an absurd finite state (~1e300 m) or dt (1e300 s)
+then cannot overflow their squares, and the guards keep the weights bounded; below that bound the
+arithmetic is unchanged (bit for bit).
 """
 
 from __future__ import annotations
@@ -22,7 +23,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from quadnn_core.controllers.nn_config import NNControllerConfig
+from quadnn_core.controllers.base import Diagnostics, Vec3
+from quadnn_core.controllers.nn_config import NNControllerConfig, VehicleModel
 from quadnn_core.controllers.rbf import CollinearRBF, ConstantFeature
 from quadnn_core.types import Command, ReferenceSample, VehicleState
 
@@ -34,20 +36,26 @@ FloatArray = NDArray[np.float64]
 ABSURD = 1e30
 
 
+#: The update a sample leaves pending: ``(e, W, d_hat)`` of eqs. (15)-(18) at that sample.
+Pending = tuple[FloatArray, FloatArray, FloatArray]
+
+
 @dataclass
 class NNAdaptiveState:
     """Adaptive state: ``theta_hat^T`` (3, n) (row i = column i of the paper's theta_hat) and
-    ``psi_hat`` (3,), both in m/s^2, plus counters."""
+    ``psi_hat`` (3,), both in m/s^2, the update pending from the last sample, and counters."""
 
     theta_hat_T: FloatArray
     psi_hat: FloatArray
     guard_clips: int = 0
     steps: int = 0
+    pending: Pending | None = None  # its arrays are never written in place
 
     def copy(self) -> NNAdaptiveState:
         """Independent deep copy."""
         return NNAdaptiveState(
-            self.theta_hat_T.copy(), self.psi_hat.copy(), self.guard_clips, self.steps
+            self.theta_hat_T.copy(), self.psi_hat.copy(), self.guard_clips, self.steps,
+            self.pending,
         )
 
 
@@ -97,6 +105,25 @@ class NNAdaptiveController:
         )
         self.state = self.initial_state()
         self.last = NNDiagnostics()
+        a = cfg.adaptation
+        self._bounds: Vec3 = (a.theta_B, a.theta_B, a.theta_B)
+
+    @property
+    def model(self) -> VehicleModel:
+        return self.config.model
+
+    @property
+    def board_damping(self) -> Vec3:
+        g = self.config.gains
+        return g.board_damping(self.config.model) if g.damping == "onboard" else (0.0, 0.0, 0.0)
+
+    def diagnostics(self) -> Diagnostics:
+        last = self.last
+        return Diagnostics(last.d_hat, last.z_p, last.theta_norms, self._bounds, last.psi_norm,
+                           self.config.adaptation.psi_B, last.projection_active)
+
+    def discard_pending(self) -> None:
+        self.state.pending = None
 
     def initial_state(self) -> NNAdaptiveState:
         """Zero weights and bounds (the paper's initial condition)."""
@@ -213,15 +240,23 @@ class NNAdaptiveController:
             gd += g.k_yaw * (math.remainder(err, 2.0 * math.pi) if math.isfinite(err) else err)
         return gd
 
-    def step(self, state: VehicleState, reference: ReferenceSample, dt: float) -> Command:
-        """Thrust (N) and body torque (N m) for this sample; then adapt over ``dt`` s."""
+    def step(self, state: VehicleState, reference: ReferenceSample,
+             dt: float | None) -> Command:
+        """Integrate the pending update over ``dt`` s (None: not), then thrust (N) and body
+        torque (N m) for this sample (:mod:`quadnn_core.controllers.base`)."""
+        ad = self.state
+        active = False
+        if ad.pending is not None and dt is not None and math.isfinite(dt):
+            active = self._adapt(*ad.pending, dt)
+        ad.pending = None
         w, z_p, z_v, e, W, d_hat = self.bracket(state, reference)
         # eq. (12): u = -A^T (A A^T)^-1 w, then eqs. (13)-(14)
         u = self._M @ w
         tau = u[1:].copy()
         tau[2] -= self.config.gains.k_gamma * self.gammadot(state, reference) * self._J[2]
         cmd = Command(T=float(u[0]), tau=tau)
-        active = self._adapt(e, W, d_hat, dt)
+        if self.config.adaptation.enabled:
+            ad.pending = (e, W, d_hat)
         last = self.last
         last.z_p, last.z_v, last.d_hat = z_p, z_v, d_hat
         th = self.state.theta_hat_T

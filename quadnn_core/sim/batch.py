@@ -104,10 +104,10 @@ from quadnn_core.airframe.params import AirframeParams
 from quadnn_core.airframe.wind import noise_std
 from quadnn_core.config import ConfigError
 from quadnn_core.controllers.base import Controller
-from quadnn_core.controllers.geometric_nn import GeometricNNController
 from quadnn_core.controllers.gnn_config import GNNControllerConfig
 from quadnn_core.controllers.nn_adaptive import ABSURD, NNAdaptiveController
 from quadnn_core.controllers.nn_config import NNControllerConfig
+from quadnn_core.controllers.registry import build_controller
 from quadnn_core.faults import FaultSchedule
 from quadnn_core.sensing import MocapSensor
 from quadnn_core.sim.batch_sensing import (
@@ -164,8 +164,8 @@ class BatchRun:
     sim : run settings (rates, sensing, initial state, duration, divergence threshold).
     rng : a seed (``numpy.random.default_rng(seed)``, as ``quadnn run`` does) or a Generator
         (its children are spawned exactly as ``simulate()`` spawns them).
-    name : controller name written to ``SimLog.controller``; ``None`` gives the registry's
-        (``ia`` for the constant neuron, else ``nn`` / ``nn_off``; ``gnn``).
+    kind : the law's registry name (:data:`~quadnn_core.controllers.registry.REGISTRY`), which
+        ``controller`` configures; written to ``SimLog.controller``.
     faults : injected faults (``simulate(faults=...)``); only :func:`simulate_run` flies them.
     """
 
@@ -174,27 +174,17 @@ class BatchRun:
     trajectory: Trajectory
     sim: SimConfig
     rng: np.random.Generator | int = 0
-    name: str | None = None
+    kind: str = "nn"
     faults: FaultSchedule | None = None
 
     @property
     def controller_name(self) -> str:
         """The name the log records."""
-        if self.name is not None:
-            return self.name
-        if isinstance(self.controller, GNNControllerConfig):
-            return "gnn"
-        if self.controller.network.kind == "constant":
-            return "ia"
-        return "nn" if self.controller.adaptation.enabled else "nn_off"
+        return self.kind
 
     def make_controller(self) -> Controller:
         """A fresh controller of this run, as the registry builds it (``simulate()``'s input)."""
-        if isinstance(self.controller, GNNControllerConfig):
-            return GeometricNNController(self.controller)
-        ctl = NNAdaptiveController(self.controller)
-        ctl.name = self.controller_name
-        return ctl
+        return build_controller(self.kind, self.controller)
 
 
 def simulate_run(run: BatchRun, *, log_every: int = 1) -> SimLog:
@@ -360,6 +350,8 @@ class _Params:
     div: FloatArray
     fs_stale: FloatArray  # failsafe timeouts: a pose older than either leaves NOMINAL
     fs_disarm: FloatArray
+    T_lim: FloatArray  # output guard: T in [0, T_lim], |tau_i| <= tau_lim_i (OutputLimits)
+    tau_lim: FloatArray  # (3, B)
 
 
 @dataclass
@@ -381,6 +373,7 @@ class _State:
     tb: FloatArray  # (3, B) flight-board torque, held between board ticks
     sat: BoolArray  # (B,) a rotor clipped since the command was set (VehicleSession.saturated)
     T_app: FloatArray  # (B,) collective rotor thrust of the last step (StepInfo.T)
+    n_clamped: IntArray  # (B,) ticks whose command the output guard clamped (no adaptation)
 
 
 def _build_params(runs: Sequence[BatchRun], h: float) -> _Params:
@@ -490,6 +483,8 @@ def _build_params(runs: Sequence[BatchRun], h: float) -> _Params:
         add["div"](run.sim.divergence_error)
         add["fs_stale"](run.sim.failsafe.stale_timeout)
         add["fs_disarm"](run.sim.failsafe.disarm_timeout)
+        add["T_lim"](run.sim.limits.thrust_max)
+        add["tau_lim"](run.sim.limits.torque_max)
     arrays: dict[str, Any] = {}
     for name, vals in cols.items():
         arr = np.array(vals)
@@ -792,6 +787,7 @@ class _Batch:
             t_next_w=np.zeros(nb), w_cnt=np.zeros(nb, dtype=np.intp),
             orig=np.arange(nb, dtype=np.intp), cT=np.zeros(nb), ctau=np.zeros((3, nb)),
             tb=np.zeros((3, nb)), sat=np.zeros(nb, dtype=bool), T_app=np.zeros(nb),
+            n_clamped=np.zeros(nb, dtype=np.intp),
         )
         # randomness: VehicleSession spawns (wind, sensor) from the run's generator
         self.wind_rng: list[np.random.Generator] = []
@@ -923,6 +919,9 @@ class _Batch:
             o = int(self.S.orig[j])
             self.status[o], self.message[o] = status, msg
             self.rows[o] = self.row
+            n = int(self.S.n_clamped[j])
+            self.meta[o]["guard"] = {"saturated_ticks": n, "adaptation_skipped": n,
+                                     "substituted_commands": 0}
             if self.mocap:  # as simulate() reports the mocap path
                 self.meta[o]["estimator_rejections"] = self.E.counts_of(j)
                 self.meta[o]["failsafe_transitions"] = []
@@ -1103,9 +1102,12 @@ class _Batch:
         self.t_air = t_end
         self.t = t_next
 
-    def _tick(self, k: int, t: float) -> bool:
-        """One controller update of ``simulate()`` at ``t``; False when no run is left."""
-        if self.mocap:
+    def _tick(self, k: int, t: float, *, again: bool = False) -> bool:
+        """One controller update of ``simulate()`` at ``t``; False when no run is left.
+
+        ``again``: the same tick once more after runs were handed to ``simulate()`` (their
+        frames are taken already)."""
+        if self.mocap and not again:
             self._pop_frames(t)
             # the failsafe: NOMINAL while the newest accepted pose is fresh; the batch flies
             # NOMINAL only, a run leaving it is handed to simulate() (see simulate_batch)
@@ -1123,16 +1125,17 @@ class _Batch:
         P, S = self.P, self.S
         y = S.y
         R_t = y[6:15].reshape(3, 3, -1)  # the true state, logged
+        has: BoolArray | None = None  # None: every run has a state
         if self.mocap:
             E = self.E
-            has = ~np.isnan(E.stamp)
-            if has.all():
-                p, v, Rx, Om = E.p, E.v, E.R, E.Omega
-            else:  # no accepted pose yet: simulate() hands the controller the true state
-                p = np.where(has, E.p, y[0:3])
+            if np.isnan(E.stamp).any():  # no accepted pose yet: the stack commands nothing
+                has = ~np.isnan(E.stamp)
+                p = np.where(has, E.p, y[0:3])  # (evaluated, then replaced by zero thrust)
                 v = np.where(has, E.v, y[3:6])
                 Rx = np.where(has, E.R, y[6:15])
                 Om = np.where(has, E.Omega, y[15:18])
+            else:
+                p, v, Rx, Om = E.p, E.v, E.R, E.Omega
             R = Rx.reshape(3, 3, -1)
         else:
             p, v, R, Om = y[0:3], y[3:6], R_t, y[15:18]
@@ -1190,6 +1193,27 @@ class _Batch:
         Tcmd = u[0]
         tau = u[1:4].copy()
         tau[2] = u[3] - P.k_gamma * gd * J[2]
+        # ---------------- the output guard (guards.guarded_step) ----------------
+        bad = ~np.isfinite(Tcmd + tau[0] + tau[1] + tau[2])
+        if has is not None:
+            bad &= has
+        if bad.any():  # the guard substitutes the failsafe's command: simulate() flies it
+            for j in np.flatnonzero(bad).tolist():
+                o = int(self.S.orig[j])
+                self.rerun[o] = (f"the law's command is not finite at t={t:.3f}s (the guard "
+                                 "substitutes it); the batch flies finite commands only")
+                self.rows[o] = 0
+            self._compact(np.flatnonzero(~bad))
+            return bool(self.S.orig.size) and self._tick(k, t, again=True)
+        T_c = np.minimum(np.maximum(Tcmd, 0.0), P.T_lim)
+        tau_c = np.minimum(np.maximum(tau, -P.tau_lim), P.tau_lim)
+        keep = (T_c == Tcmd) & (tau_c == tau).all(axis=0)  # anti-windup: no update if clamped
+        S.n_clamped += ~keep if has is None else ~keep & has
+        if has is not None:  # before the first pose: zero thrust, no update
+            keep &= has
+            T_c = np.where(has, T_c, 0.0)
+            tau_c = np.where(has, tau_c, 0.0)
+        xx_k, psi_k = S.xx, S.psi  # the law's diagnostics describe the state it commanded from
         # ---------------- adaptation (NNAdaptiveController._adapt) ----------------
         if not (np.abs(e) < ABSURD).all():
             # _adapt saturates absurd inputs at ABSURD, with Python's min/max: NaN -> -ABSURD
@@ -1197,13 +1221,16 @@ class _Batch:
             th = np.tanh(e / P.eps)
         xx = S.xx
         act = xx > P.thB2
-        a_k = 1.0 - P.hK * P.k1
+        a_k = np.broadcast_to(1.0 - P.hK * P.k1, xx.shape)
         if act.any():
             xy = e * dh - P.k1 * xx
             d2 = (xx - P.thB2) * (xx - P.thB2)
             scale = P.c_th * (d2 * d2) * (xy + np.sqrt(xy * xy + P.th_eps2sq))
             a_k = np.where(act, 1.0 - P.hK * (P.k1 + scale), a_k)
         b_k = P.hK * e
+        if not keep.all():  # the identity update where the guard clamped (exactly)
+            a_k = np.where(keep, a_k, 1.0)
+            b_k = np.where(keep, b_k, 0.0)
         new2 = a_k * a_k * xx + 2.0 * a_k * b_k * dh + b_k * b_k * ww
         guard = new2 > P.lim2
         if guard.any():
@@ -1229,10 +1256,14 @@ class _Batch:
         clip = pn > P.psi_lim
         if clip.any():
             npsi = np.where(clip, npsi * (P.psi_lim / pn), npsi)
+        if not keep.all():
+            new2 = np.where(keep, new2, xx)
+            npsi = np.where(keep, npsi, psi)
         if self.const_any:
             new2 = np.where(P.const, C[0] * C[0], new2)
         S.xx = new2
         S.psi = npsi
+        Tcmd, tau = T_c, tau_c
         # ---------------- set_command; the applied command (plus the board's torque) ---------
         tau_a = tau + S.tb
         self.alloc = _allocate(P, Tcmd, tau_a, self.eff_any)
@@ -1263,24 +1294,25 @@ class _Batch:
             big["a_d"][j, c] = np.broadcast_to(ad, p_t.shape).T
             big["T"][j, c] = Tcmd
             big["tau"][j, c] = tau.T
-            big["d_hat"][j, c] = dh.T
+            live = 1.0 if has is None else has  # zero diagnostics before the first pose
+            big["d_hat"][j, c] = (dh * live).T
             big["d_true"][j, c] = d_true.T
-            big["z_p"][j, c] = zp.T
-            big["theta_norms"][j, c] = np.sqrt(new2).T
+            big["z_p"][j, c] = (zp * live).T
+            big["theta_norms"][j, c] = (np.sqrt(xx_k) * live).T
             big["psi_norm"][j, c] = np.sqrt(
-                npsi[0] * npsi[0] + npsi[1] * npsi[1] + npsi[2] * npsi[2])
+                psi_k[0] * psi_k[0] + psi_k[1] * psi_k[1] + psi_k[2] * psi_k[2]) * live
             self.big_t[j] = t
             self.row = j + 1
         # ---------------- divergence (simulate() breaks after logging the row) ----------
-        # any inf/nan makes the sum non-finite; err_n <= div is False for nan too
-        ok = np.isfinite(Tcmd + tau[0] + tau[1] + tau[2] + err_n) & (err_n <= P.div)
+        # err_n <= div is False for nan too
+        ok = err_n <= P.div
         if not ok.all():
-            finite = np.isfinite(Tcmd) & np.isfinite(tau).all(axis=0) & np.isfinite(err_n)
+            finite = np.isfinite(err_n)
             diverged = finite & (err_n > P.div)
-            bad = np.flatnonzero(~finite)
+            nonfinite = np.flatnonzero(~finite)
             far = np.flatnonzero(diverged)
-            self._finish(bad, ExitStatus.NONFINITE,
-                         [f"non-finite command or state at t={t:.3f}s"] * bad.size)
+            self._finish(nonfinite, ExitStatus.NONFINITE,
+                         [f"non-finite state at t={t:.3f}s"] * nonfinite.size)
             self._finish(far, ExitStatus.DIVERGED, [
                 f"position error {err_n[b]:.2f} m > {P.div[b]} m at t={t:.3f}s"
                 for b in far.tolist()])

@@ -6,9 +6,11 @@ the controller every integrator step (``control_rate = 0``, the paper's simulati
 flight board (if enabled) every ``1 / board.rate``. The integrator steps from event to event, so
 a 45 Hz command and a 100 Hz frame land at their own instants, not at the nearest 1 ms.
 
-Sensing: ``ideal`` hands the true state to the controller; ``mocap`` measures stamped poses
-(noise, latency, dropouts, outliers), which the same :class:`PoseEstimator` the ROS node uses
-turns into a full state by finite differences.
+The controller side is the control stack every runner flies
+(:class:`~quadnn_core.control.loop.ControlLoop`: estimator, failsafe, guarded law with
+anti-windup, reference origin), fed the true state (``ideal``) or the mocap model's stamped poses
+(``mocap``: noise, latency, dropouts, outliers, turned into a full state by finite differences).
+Before the stack has a state (the first frame not yet arrived) the vehicle gets zero thrust.
 """
 
 from __future__ import annotations
@@ -22,17 +24,20 @@ from numpy.typing import NDArray
 
 from quadnn_core.airframe import Airframe, AirframeState
 from quadnn_core.config import ConfigError, param
+from quadnn_core.control.loop import ControlLoop
+from quadnn_core.control.settings import LoopParams
 from quadnn_core.controllers.base import Controller
 from quadnn_core.controllers.nn_config import VehicleModel
-from quadnn_core.estimation import EstimatorParams, PoseEstimator
-from quadnn_core.failsafe import Failsafe, FailsafeParams, Mode
+from quadnn_core.estimation import EstimatorParams
+from quadnn_core.failsafe import FailsafeParams, Mode
 from quadnn_core.faults import FaultSchedule
+from quadnn_core.guards import OutputLimits
 from quadnn_core.sensing import MocapParams, MocapSensor
 from quadnn_core.sim.log import ExitStatus, SimLog
 from quadnn_core.sim.session import TIME_TOL, VehicleSession
 from quadnn_core.so3 import rot_to_quat
 from quadnn_core.trajectories import Trajectory
-from quadnn_core.types import Command, VehicleState
+from quadnn_core.types import Command
 
 FloatArray = NDArray[np.float64]
 
@@ -63,6 +68,7 @@ class SimConfig:
     mocap: MocapParams = dataclasses.field(default_factory=MocapParams)
     estimator: EstimatorParams = dataclasses.field(default_factory=EstimatorParams)
     failsafe: FailsafeParams = dataclasses.field(default_factory=FailsafeParams)
+    limits: OutputLimits = dataclasses.field(default_factory=OutputLimits)
 
     def __post_init__(self) -> None:
         if self.control_rate < 0.0:
@@ -131,8 +137,7 @@ def simulate(
     status. ``meta`` holds the estimator's rejection counts on the mocap path.
     """
     if nominal is None:
-        cfg = getattr(controller, "config", None)
-        nominal = getattr(cfg, "model", None) or VehicleModel()
+        nominal = controller.model
     params = airframe.params
     h = 1.0 / params.integrator_rate
     duration = config.duration
@@ -148,9 +153,9 @@ def simulate(
             )
     mocap = config.sensing == "mocap"
     faults = faults or FaultSchedule()
-    estimator = PoseEstimator(config.estimator) if mocap else None
-    # dead reckoning in HOLD uses the model the law believes (as the node's failsafe does)
-    failsafe = Failsafe.for_controller(config.failsafe, controller)
+    loop = ControlLoop(controller, trajectory, LoopParams(
+        config.estimator, config.failsafe, config.limits, 1.0 / ctrl_period),
+        reference_origin=0.0)
     session = VehicleSession(
         airframe,
         airframe.initial_state(np.array(config.initial_position),
@@ -160,10 +165,9 @@ def simulate(
     n_rows = math.ceil(duration / ctrl_period) + 2
     log = SimLog.allocate(n_rows)
     log.controller = controller.name
-    last = getattr(controller, "last", None)
+    transitions: list[tuple[float, str, str, str]] = []
+    idle = Command(0.0, np.zeros(3))
     row = 0
-    estimate: VehicleState | None = None
-    last_stamp = -math.inf
     status, message = ExitStatus.COMPLETED, ""
     k_ctrl = 0
     while True:
@@ -172,28 +176,22 @@ def simulate(
             break
         session.advance_to(t)
         _close_row(log, row, session)
-        mode = Mode.NOMINAL
-        if estimator is not None:
-            fresh = 0
-            for smp in session.frames_available(t):
-                res = estimator.update(smp.stamp, smp.p, rot_to_quat(smp.R))
-                if res.accepted and res.state is not None:
-                    estimate = res.state
-                    last_stamp = smp.stamp
-                    fresh += 1
-            mode = failsafe.update(t, last_stamp if estimate is not None else None, fresh)
         truth = session.state.vehicle()
-        x = truth if not mocap else (estimate if estimate is not None else truth)
-        ref = trajectory.sample(t)
-        if mode is Mode.NOMINAL:
-            cmd = controller.step(x, ref, ctrl_period)
-            failsafe.observe_thrust(cmd.T, ctrl_period)
-            if estimate is not None:  # what the node has: the estimate and its pose's stamp
-                failsafe.observe_attitude(t, x.R, x.Omega, cmd.tau, stamp=last_stamp)
+        if mocap:
+            for smp in session.frames_available(t):
+                loop.on_pose(t, smp.stamp, smp.p, rot_to_quat(smp.R))
         else:
-            cmd = failsafe.command(t)
+            loop.on_state(t, truth)
+        n_seen = loop.n_transitions
+        out = loop.tick(t)
+        loop.events.clear()  # counted in the loop; a simulation logs no lines
+        if loop.n_transitions > n_seen:
+            new = list(loop.transitions)[n_seen - loop.n_transitions:]
+            transitions += [(tr.t, tr.old.value, tr.new.value, tr.reason) for tr in new]
+        cmd = idle if out is None else out.command
         session.set_command(cmd)
-        log.mode[row] = _MODE_CODE[mode]
+        ref = trajectory.sample(t) if out is None or out.reference is None else out.reference
+        log.mode[row] = _MODE_CODE[Mode.NOMINAL if out is None else out.mode]
         k_ctrl += 1
         log.t[row] = t
         log.p[row] = truth.p
@@ -208,17 +206,18 @@ def simulate(
         # session.airframe: a mass or rotor fault may have replaced the true airframe
         log.d_true[row] = lumped_disturbance(session.airframe, session.state,
                                              session.applied_command(), nominal)
-        if last is not None:
-            log.d_hat[row] = last.d_hat
-            log.z_p[row] = last.z_p
-            log.theta_norms[row] = last.theta_norms
-            log.psi_norm[row] = last.psi_norm
+        diag = None if out is None else out.diagnostics
+        if diag is not None:
+            log.d_hat[row] = diag.d_hat
+            log.z_p[row] = diag.z_p
+            log.theta_norms[row] = diag.weight_norms
+            log.psi_norm[row] = diag.psi_norm
         row += 1
         err = truth.p - ref.p
         err_n = math.sqrt(float(err @ err))
-        if not (math.isfinite(cmd.T) and np.isfinite(cmd.tau).all() and math.isfinite(err_n)):
+        if not math.isfinite(err_n):
             status = ExitStatus.NONFINITE
-            message = f"non-finite command or state at t={t:.3f}s"
+            message = f"non-finite state at t={t:.3f}s"
             break
         if err_n > config.divergence_error:
             status = ExitStatus.DIVERGED
@@ -229,11 +228,12 @@ def simulate(
         _close_row(log, row, session)
     log.trim(row)
     log.status, log.message = status, message
-    if estimator is not None:
-        log.meta["estimator_rejections"] = dict(estimator.counts)
-        log.meta["failsafe_transitions"] = [
-            (tr.t, tr.old.value, tr.new.value, tr.reason) for tr in failsafe.transitions
-        ]
+    if mocap:
+        log.meta["estimator_rejections"] = dict(loop.estimator.counts)
+        log.meta["failsafe_transitions"] = transitions
+    log.meta["guard"] = {"saturated_ticks": loop.n_sat_ticks,
+                         "adaptation_skipped": loop.n_windup_skips,
+                         "substituted_commands": loop.n_substituted}
     log.meta["first_fault_s"] = faults.first_time()
     return log
 

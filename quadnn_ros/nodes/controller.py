@@ -2,7 +2,7 @@
 
 A thin wrapper (STYLE.md): it reads and validates parameters
 (:mod:`quadnn_core.control.settings`), converts messages with :mod:`msg_bridge`, schedules
-:class:`quadnn_core.control.stack.ControlLoop` (the estimator, failsafe, guarded law and
+:class:`quadnn_core.control.loop.ControlLoop` (the estimator, failsafe, guarded law and
 reference: the code ``quadnn replay --check`` reruns over a bag) on the node clock and
 publishes. The maths lives in
 :mod:`quadnn_core` (:class:`~quadnn_core.estimation.PoseEstimator`, the controllers of
@@ -128,6 +128,7 @@ from msg_bridge.messages import (
     wrench_to_msg,
 )
 from quadnn_core.config import ConfigError, ParamSpec, coerce, flatten, specs
+from quadnn_core.control.loop import ControlLoop, Event, TickOutput, fmt
 from quadnn_core.control.settings import (
     ESTIMATOR_PREFIX,
     FAILSAFE_PREFIX,
@@ -148,11 +149,8 @@ from quadnn_core.control.settings import (
     reference_specs,
     structural_names,
 )
-from quadnn_core.control.stack import ControlLoop, Event, TickOutput, fmt, transition_text
-from quadnn_core.controllers.base import Controller
-from quadnn_core.controllers.gnn_config import GNNControllerConfig
-from quadnn_core.estimation import REASONS, RESET_REASONS, EstimatorParams
-from quadnn_core.failsafe import FailsafeParams, Mode
+from quadnn_core.estimation import EstimatorParams
+from quadnn_core.failsafe import FailsafeParams
 from quadnn_core.guards import OutputLimits
 from quadnn_ros.ros_params import declare_config, descriptor, unknown_overrides
 from quadnn_tools.params_files import read_yaml
@@ -178,15 +176,6 @@ POSE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=POSE_QUEUE_DEPTH,
 def one_line(text: object) -> str:
     """Collapse whitespace (a stderr line or a SetParametersResult reason)."""
     return " ".join(str(text).split())
-
-
-def weight_bounds(ctrl: Controller) -> tuple[tuple[float, float, float], float]:
-    """Projection bounds matching ``ctrl.last.theta_norms`` and ``psi_norm``."""
-    cfg = ctrl.config  # type: ignore[attr-defined]
-    if isinstance(cfg, GNNControllerConfig):  # theta_norms = [|W_f|_F, |W_M|_F, 0]
-        return (cfg.force_network.W_bound, cfg.moment_network.W_bound, 0.0), 0.0
-    a = cfg.adaptation
-    return (a.theta_B, a.theta_B, a.theta_B), a.psi_B
 
 
 class Window:
@@ -240,8 +229,7 @@ class ControllerNode(Node):
             self.destroy_node()
             raise
         s = self._settings
-        self._loop = ControlLoop(s)
-        self._n_substituted_seen = 0  # value at the previous status (a new one raises WARN)
+        self._loop = ControlLoop.from_settings(s)
         self._due: float | None = None  # trigger pose: the node-clock time a tick fell due
         self._pose_rx = Window()
         self._periods = Window()
@@ -515,80 +503,27 @@ class ControllerNode(Node):
         self._pub_status.publish(msg)
 
     def _status(self, t: float) -> DiagnosticStatus:
+        """The stack's status plus what only the node measures (rates and wall times)."""
         for w in (self._pose_rx, self._periods, self._compute, self._pose_to_cmd):
             w.prune(t)
-        lp = self._loop
-        est = lp.estimator.state
-        ctrl = lp.controller
-        fs = lp.failsafe
-        last = ctrl.last  # type: ignore[attr-defined]
-        theta_bounds, psi_bound = weight_bounds(ctrl)
-        age = math.nan if est.stamp is None else t - est.stamp
-        stale = est.stamp is None or not age <= fs.params.stale_timeout
-        last_tr = lp.transitions[-1] if lp.transitions else None
+        st = self._loop.status(t)
         values: dict[str, object] = {
             "controller": self._settings.node.controller,
-            "law": ctrl.name,
             "reference": self._settings.trajectory.name,
             "trigger": self._settings.node.trigger,
-            "estimate": ("none yet" if est.stamp is None
-                         else "valid" if est.velocity_valid else "pose only (no velocity yet)"),
-            "publishing": lp.publishing,
-            "stale": stale,
-            "last_pose_age_s": age,
+            **st.values,
             "mocap_rate_hz": self._pose_rx.count() / STATS_WINDOW,
-            "poses_accepted": est.n_accepted,
-            "rejected.stamp_offset": lp.n_stamp_offset,
-            **{f"rejected.{r}": est.counts.get(r, 0) for r in REASONS if r not in RESET_REASONS},
-            **{f"resets.{r}": est.counts.get(r, 0) for r in REASONS if r in RESET_REASONS},
-            "resets.clock_jump_back": lp.n_clock_jumps,
-            "failsafe.mode": fs.mode.value,
-            "failsafe.transitions": lp.n_transitions,
-            "failsafe.last_transition_s": "nan" if last_tr is None else f"{last_tr.t:.6f}",
-            "failsafe.last_transition": "none" if last_tr is None else transition_text(last_tr),
-            "failsafe.recent": "; ".join(transition_text(tr) for tr in lp.transitions)
-                               or "none",
-            "failsafe.hover_thrust_n": fs.hover_thrust,
-            "saturation.ticks": lp.n_sat_ticks,
-            "saturation.thrust": lp.n_sat_thrust,
-            "saturation.torque": lp.n_sat_torque,
-            "saturation.adaptation_skipped": lp.n_windup_skips,
-            "guard.substituted_commands": lp.n_substituted,
-            "guard.last_substitution": lp.last_substitution,
-            "guard.nonfinite_disturbance": lp.n_nonfinite_disturbance,
             "loop_period_mean_s": self._periods.mean(),
             "loop_period_max_s": self._periods.max(),
             "compute_time_mean_s": self._compute.mean(),
             "compute_time_max_s": self._compute.max(),
             "pose_to_command_median_s": self._pose_to_cmd.quantile(0.5),
             "pose_to_command_p99_s": self._pose_to_cmd.quantile(0.99),
-            "ticks_bad_dt": lp.n_bad_dt,
-            "commands_published": lp.n_commands,
-            "theta_norms": list(last.theta_norms),
-            "theta_bounds": list(theta_bounds),
-            "psi_norm": last.psi_norm,
-            "psi_bound": psi_bound,
-            "projection_active": bool(last.projection_active),
-            "adaptation_frozen": lp.frozen or fs.mode is not Mode.NOMINAL,
-            "adaptive_resets": lp.n_adaptive_resets,
         }
-        since = "" if last_tr is None else f" since t = {last_tr.t:.3f} s ({last_tr.reason})"
-        new_substitution = lp.n_substituted > self._n_substituted_seen
-        self._n_substituted_seen = lp.n_substituted
-        level, text = DiagnosticStatus.OK, "flying"
-        if fs.mode is Mode.DISARMED:
-            level, text = DiagnosticStatus.ERROR, f"DISARMED{since}: zero thrust until ~/reset"
-        elif fs.mode is Mode.HOLD:
-            level, text = (DiagnosticStatus.WARN,
-                           f"failsafe HOLD{since}: adaptation frozen, descending")
-        elif not lp.publishing:
-            level, text = DiagnosticStatus.WARN, "no pose estimate yet: publishing nothing"
-        elif new_substitution:
-            level, text = (DiagnosticStatus.WARN,
-                           f"command replaced: {lp.last_substitution}")
-        elif stale:
-            level, text = DiagnosticStatus.WARN, f"mocap stale: last pose {age:.3f} s old"
-        return DiagnosticStatus(level=level, name=NODE_NAME, message=text, hardware_id="quadnn",
+        level = {"ok": DiagnosticStatus.OK, "warn": DiagnosticStatus.WARN,
+                 "error": DiagnosticStatus.ERROR}[st.level]
+        return DiagnosticStatus(level=level, name=NODE_NAME, message=st.message,
+                                hardware_id="quadnn",
                                 values=[KeyValue(key=k, value=fmt(v)) for k, v in values.items()])
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:

@@ -1,33 +1,34 @@
-"""The controller node's logic without ROS: poses in, one guarded command per tick out.
+"""The control stack: poses (or states) in, one guarded command per tick out (design.md 9).
 
-:class:`ControlLoop` is what :mod:`quadnn_ros.nodes.controller` runs between its callbacks and
-what ``quadnn replay --check`` runs over a recorded bag, so a recomputed command is the node's
-command (STYLE.md: the module wrapper only converts messages, schedules and publishes). No
-rclpy import, no clock: every call takes the node-clock time ``now`` (s); poses carry their
-stamp (s) and are in the core's frames (NED position in m, FRD->NED quaternion ``[x, y, z,
-w]``; the bridge converts).
+:class:`ControlLoop` is the one object every runner flies: the controller node between its
+callbacks, ``quadnn replay --check`` over a recorded bag, and :func:`quadnn_core.sim.simulate`
+(which feeds it the mocap model's poses, or the true state on the ideal path). No clock and no
+ROS: every call takes the runner's time ``now`` (s, the node clock or sim time); poses carry
+their stamp (s) and are in the core's frames (NED position in m, FRD->NED quaternion ``[x, y,
+z, w]``; the bridge converts).
 
 Per pose (:meth:`ControlLoop.on_pose`): a backwards jump of the clock is handled first
 (:meth:`check_clock`), a stamp further than ``max_stamp_offset`` from ``now`` is rejected
 (``stamp_offset``; not while a sim clock still reads 0), then the estimator's checks apply.
 
-Per tick (:meth:`ControlLoop.tick`), exactly as :func:`quadnn_core.sim.simulate` orders it: the
-dt since the previous tick (refused, i.e. not integrated, outside ``(0, MAX_TICK_DT]``), the
-failsafe updated with the tick time, the newest accepted stamp and the poses accepted since
-the previous tick; in NOMINAL the law is stepped on the guarded path
-(:func:`quadnn_core.guards.guarded_step`: clamp, anti-windup, NaN substitution) and its
-unclamped thrust observed as hover thrust and the estimate's attitude, with the torque sent, as
-the start of HOLD's level-attitude dead reckoning; in HOLD/DISARMED the failsafe's command,
-guarded.
+Per tick (:meth:`ControlLoop.tick`): the dt since the previous tick (refused, i.e. nothing
+integrated, outside ``(0, MAX_TICK_DT]``), the failsafe updated with the tick time, the newest
+accepted stamp and the poses accepted since the previous tick; in NOMINAL the law is stepped on
+the guarded path (:func:`quadnn_core.guards.guarded_step`: clamp, anti-windup, NaN
+substitution) and its unclamped thrust observed as hover thrust and the estimate's attitude,
+with the torque sent, as the start of HOLD's level-attitude dead reckoning; in HOLD/DISARMED the
+failsafe's command, guarded, and the law's pending update is dropped (adaptation frozen).
 Nothing is commanded before the first pose (nor after a reset or a clock jump until a pose
-comes), and the first commanded tick after such ticks does not integrate (its dt is None).
+comes), and the first commanded tick after such ticks integrates nothing (its dt is None).
+The reference runs from the stamp of the first accepted pose.
 
-What the node logs goes into :attr:`ControlLoop.events` (key, level, text; the node throttles
-per key); the counters the status reports are attributes.
+What a runner logs goes into :attr:`ControlLoop.events` (key, level, text; the node throttles
+per key); :meth:`ControlLoop.status` is the health report the node publishes.
 """
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass
 from typing import Literal
@@ -35,12 +36,13 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from quadnn_core.control.settings import NODE_NAME, Settings
-from quadnn_core.controllers.base import Controller
+from quadnn_core.control.settings import NODE_NAME, LoopParams, Settings
+from quadnn_core.controllers.base import Controller, Diagnostics
 from quadnn_core.controllers.registry import make_controller
-from quadnn_core.estimation import EstimatorState, PoseEstimator
+from quadnn_core.estimation import REASONS, RESET_REASONS, EstimatorState, PoseEstimator
 from quadnn_core.failsafe import Failsafe, Mode, Transition
 from quadnn_core.guards import GuardedCommand, guard_command, guarded_step, hold_substitute
+from quadnn_core.trajectories import Trajectory
 from quadnn_core.types import Command, ReferenceSample, VehicleState
 
 FloatArray = NDArray[np.float64]
@@ -85,7 +87,8 @@ class TickOutput:
     d_hat : NN disturbance estimate (NED, m/s^2), finite, or None (failsafe tick, or not
         finite: counted in ``n_nonfinite_disturbance``).
     mode : failsafe mode at this tick.
-    dt : s, the integration step used (None: not integrated).
+    dt : s, the interval integrated at this tick (None: nothing integrated).
+    diagnostics : the law's report (None on a failsafe tick).
     """
 
     t: float
@@ -94,20 +97,47 @@ class TickOutput:
     d_hat: FloatArray | None
     mode: Mode
     dt: float | None
+    diagnostics: Diagnostics | None = None
+
+
+@dataclass(frozen=True)
+class LoopStatus:
+    """The stack's health: a level, a one-line message and named values (SI, s)."""
+
+    level: Literal["ok", "warn", "error"]
+    message: str
+    values: dict[str, object]
 
 
 class ControlLoop:
-    """The node's estimator, failsafe, guarded law and reference origin for one settings."""
+    """Estimator, failsafe, guarded law and reference origin (see the module).
 
-    def __init__(self, settings: Settings) -> None:
+    Parameters
+    ----------
+    controller : the law (stepped in place).
+    trajectory : the reference, sampled at ``now - t0``.
+    params : the stack's other settings.
+    settings : the node's configuration it was built from (:meth:`from_settings`), kept for
+        :meth:`reconfigure`; None for a runner that never reconfigures.
+    reference_origin : s, the time the reference starts, fixed (a simulator's: its reference
+        is defined from its clock's zero); None (the node): the stamp of the first accepted
+        pose, again after a reset or a clock jump.
+    """
+
+    def __init__(self, controller: Controller, trajectory: Trajectory, params: LoopParams,
+                 *, settings: Settings | None = None,
+                 reference_origin: float | None = None) -> None:
+        self.reference_origin = reference_origin
         self.settings = settings
-        self.controller: Controller = make_controller(settings.node.controller, settings.block,
-                                                      source=NODE_NAME)
-        self.estimator = PoseEstimator(settings.estimator)
-        # HOLD dead-reckons the attitude with the model the law believes (as simulate() does)
-        self.failsafe = Failsafe.for_controller(settings.failsafe, self.controller)
+        self.params = params
+        self.trajectory = trajectory
+        self.controller = controller
+        self.estimator = PoseEstimator(params.estimator)
+        # HOLD dead-reckons the attitude with the model the law believes
+        self.failsafe = Failsafe.for_controller(params.failsafe, controller)
+        self._direct: VehicleState | None = None  # ideal sensing: the newest true state
         self.events: list[Event] = []
-        self.t0: float | None = None  # stamp of the first accepted pose: t_ref = now - t0
+        self.t0: float | None = reference_origin  # the reference runs at now - t0
         # What the failsafe measures the pose age from: the newest accepted stamp, the time of
         # a clock jump back (until a pose is accepted), None before the first pose / a reset.
         self.stale_ref: float | None = None
@@ -132,6 +162,13 @@ class ControlLoop:
         self.n_substituted = 0
         self.last_substitution = "none"
         self.n_nonfinite_disturbance = 0
+        self._n_substituted_seen = 0  # at the previous status (a new one raises WARN)
+
+    @classmethod
+    def from_settings(cls, settings: Settings) -> ControlLoop:
+        """The node's stack for one validated configuration."""
+        return cls(make_controller(settings.node.controller, settings.block, source=NODE_NAME),
+                   settings.trajectory, settings.loop_params(), settings=settings)
 
     # -- inputs --------------------------------------------------------------------------------
     def check_clock(self, now: float) -> bool:
@@ -142,7 +179,7 @@ class ControlLoop:
             return False
         self.n_clock_jumps += 1
         self.restart_estimator()
-        self.t0 = None
+        self.t0 = self.reference_origin
         self.last_tick = None
         self.fresh = 0
         if self.stale_ref is not None:
@@ -155,7 +192,7 @@ class ControlLoop:
     def on_pose(self, now: float, stamp: float, p: FloatArray, q: FloatArray) -> PoseOutcome:
         """One pose received at node-clock time ``now`` (core frames, see the module)."""
         self.check_clock(now)
-        limit = self.settings.node.max_stamp_offset
+        limit = self.params.max_stamp_offset
         offset = stamp - now
         if now != 0.0 and not abs(offset) <= limit:  # 0: a sim clock that has not started
             self.n_stamp_offset += 1
@@ -169,7 +206,8 @@ class ControlLoop:
             self.newest_accepted = stamp
             self.fresh += 1
             self.stale_ref = stamp
-            if self.t0 is None or result.reason == "time_jump_back":
+            if self.reference_origin is None and (self.t0 is None
+                                                  or result.reason == "time_jump_back"):
                 self.t0 = stamp
         if result.reason is not None:
             what = "used after a reset" if result.accepted else "rejected"
@@ -178,6 +216,17 @@ class ControlLoop:
                                      str(result.reason)))
         return PoseOutcome(result.accepted, None if result.reason is None else str(result.reason),
                            result.detail or "")
+
+    def on_state(self, now: float, state: VehicleState) -> None:
+        """Ideal sensing: ``state`` (NED/FRD, SI) is the vehicle's true state at ``now``; it
+        stands for an accepted pose stamped ``now``."""
+        self.check_clock(now)
+        self._direct = state
+        self.newest_accepted = now
+        self.fresh += 1
+        self.stale_ref = now
+        if self.t0 is None:
+            self.t0 = now
 
     # -- the tick ------------------------------------------------------------------------------
     def _tick_dt(self, t: float) -> float | None:
@@ -201,56 +250,59 @@ class ControlLoop:
         fs = self.failsafe
         mode = fs.update(t, self.stale_ref, fresh)
         self._take_transitions()
-        state = self.estimator.estimate()
+        direct = self._direct
+        state = direct if direct is not None else self.estimator.estimate()
         ref: ReferenceSample | None = None
         d_hat: FloatArray | None = None
+        diag: Diagnostics | None = None
         if mode is Mode.NOMINAL:
             if state is None or self.t0 is None:
                 # nothing commanded: the next commanded tick does not integrate across this
                 # one (so a replay of the published commands alone reproduces them)
                 self.publishing = False
                 self.last_tick = None
+                self.last_dt = None
                 return None
-            ref = self.settings.trajectory.sample(t - self.t0)
-            cmd = self._law_command(t, dt, state, ref)
-            d = np.asarray(self.controller.last.d_hat,  # type: ignore[attr-defined]
-                           dtype=np.float64)
-            if np.isfinite(d).all():
+            ref = self.trajectory.sample(t - self.t0)
+            cmd = self._law_command(t, dt, state, ref, t if direct is not None
+                                    else self.estimator.state.stamp)
+            diag = self.controller.diagnostics()
+            d = diag.d_hat
+            if math.isfinite(d[0]) and math.isfinite(d[1]) and math.isfinite(d[2]):
                 d_hat = d
             else:
                 self.n_nonfinite_disturbance += 1
         else:  # HOLD or DISARMED: the law is not stepped (adaptation frozen)
+            self.controller.discard_pending()
             if self.t0 is not None:
-                ref = self.settings.trajectory.sample(t - self.t0)
+                ref = self.trajectory.sample(t - self.t0)
             cmd = self._failsafe_command(t)
         self.publishing = True
         self.n_commands += 1
-        return TickOutput(t, cmd, ref, d_hat, mode, dt)
+        return TickOutput(t, cmd, ref, d_hat, mode, dt, diag)
 
     def _law_command(self, t: float, dt: float | None, state: VehicleState,
-                     ref: ReferenceSample) -> Command:
+                     ref: ReferenceSample, stamp: float | None) -> Command:
         fs = self.failsafe
         substitute, name = hold_substitute(fs.params, fs.hover_thrust)
-        integrate = dt is not None and not self.frozen
-        step = guarded_step(self.controller, state, ref, 0.0 if dt is None else dt,
-                            self.settings.limits, adapt=integrate, substitute=substitute,
+        step = guarded_step(self.controller, state, ref, dt, self.params.limits,
+                            adapt=not self.frozen, substitute=substitute,
                             substitute_name=name)
         g = step.guarded
-        self._book(t, g, "law")
+        if g.clamped or g.nonfinite:
+            self._book(t, g, "law")
         # the attitude HOLD starts from: this estimate, its pose's stamp, the torque sent
-        fs.observe_attitude(t, state.R, state.Omega, g.command.tau,
-                            stamp=self.estimator.state.stamp)
-        if integrate and g.clamped:  # anti-windup: the snapshot was restored
+        fs.observe_attitude(t, state.R, state.Omega, g.command.tau, stamp=stamp)
+        if not self.frozen and g.clamped:  # anti-windup: the update was discarded
             self.n_windup_skips += 1
         if not g.nonfinite and not g.thrust_clamped:  # a clamped T says nothing of hover
-            period = 1.0 / self.settings.node.control_rate
-            fs.observe_thrust(g.command.T, period if dt is None else dt)
+            fs.observe_thrust(g.command.T, 1.0 / self.params.control_rate if dt is None else dt)
         return g.command
 
     def _failsafe_command(self, t: float) -> Command:
         fs = self.failsafe
         substitute, name = hold_substitute(fs.params, fs.hover_thrust)
-        g = guard_command(fs.command(t), self.settings.limits, substitute, name)
+        g = guard_command(fs.command(t), self.params.limits, substitute, name)
         self._book(t, g, "failsafe")
         return g.command
 
@@ -261,7 +313,7 @@ class ControlLoop:
             self.n_sat_thrust += g.thrust_clamped
             for i, hit in enumerate(g.torque_clamped):
                 self.n_sat_torque[i] += hit
-            lim = self.settings.limits
+            lim = self.params.limits
             self.events.append(Event("warning", (
                 f"{source} command saturated at t = {t:.3f} s (limits: T in "
                 f"[0, {lim.thrust_max:g}] N, |tau| <= {fmt(lim.torque_max)} N m; sent T = "
@@ -296,10 +348,11 @@ class ControlLoop:
         DISARMED); returns the mode it was in."""
         was = self.failsafe.mode
         self.controller.reset()
+        self._direct = None
         self.restart_estimator()
         self.failsafe.reset()
         self._take_transitions()
-        self.t0 = None
+        self.t0 = self.reference_origin
         self.stale_ref = None
         self.fresh = 0
         self.last_tick = None
@@ -314,16 +367,20 @@ class ControlLoop:
 
     def reconfigure(self, new: Settings, names: set[str], *, block_names: set[str],
                     structural: set[str], estimator_names: set[str]) -> None:
-        """Apply an accepted parameter change (``names``) that produced ``new``."""
+        """Apply an accepted parameter change (``names``) that produced ``new`` (the node's;
+        a loop built without settings cannot be reconfigured)."""
         old, self.settings = self.settings, new
+        if old is None:
+            raise RuntimeError("reconfigure: this ControlLoop was not built from settings")
+        self.params = new.loop_params()
+        self.trajectory = new.trajectory
         if names & (block_names | {"controller"}):
-            self._rebuild_controller(structural=bool(names & structural))
+            self._rebuild_controller(new, structural=bool(names & structural))
         if names & estimator_names or "mocap_is_ned" in names:
             self._rebuild_estimator(keep=old.node.mocap_is_ned == new.node.mocap_is_ned)
         self.failsafe.params = new.failsafe  # keeps its mode, hover thrust and counters
 
-    def _rebuild_controller(self, *, structural: bool) -> None:
-        s = self.settings
+    def _rebuild_controller(self, s: Settings, *, structural: bool) -> None:
         snapshot = self.controller.snapshot()
         ctrl = make_controller(s.node.controller, s.block, source=NODE_NAME)
         kept = False
@@ -343,17 +400,80 @@ class ControlLoop:
 
     def _rebuild_estimator(self, *, keep: bool) -> None:
         old = self.estimator.state
-        est = PoseEstimator(self.settings.estimator)
+        est = PoseEstimator(self.params.estimator)
         if keep:
             est.restore(old)
         else:  # the mocap frame changed: old poses mean something else now
             est.restore(EstimatorState(n_accepted=old.n_accepted, counts=dict(old.counts)))
-            self.t0 = None
+            self.t0 = self.reference_origin
         self.estimator = est
 
     def take_events(self) -> list[Event]:
         out, self.events = self.events, []
         return out
+
+    # -- health --------------------------------------------------------------------------------
+    def status(self, now: float) -> LoopStatus:
+        """The stack's health at ``now`` (s): what the node publishes on its status topic."""
+        est = self.estimator.state
+        fs = self.failsafe
+        diag = self.controller.diagnostics()
+        newest = self.newest_accepted if self._direct is not None else est.stamp
+        age = math.nan if newest is None else now - newest
+        stale = newest is None or not age <= fs.params.stale_timeout
+        last_tr = self.transitions[-1] if self.transitions else None
+        values: dict[str, object] = {
+            "law": self.controller.name,
+            "estimate": ("none yet" if newest is None
+                         else "valid" if self._direct is not None or est.velocity_valid
+                         else "pose only (no velocity yet)"),
+            "publishing": self.publishing,
+            "stale": stale,
+            "last_pose_age_s": age,
+            "poses_accepted": est.n_accepted,
+            "rejected.stamp_offset": self.n_stamp_offset,
+            **{f"rejected.{r}": est.counts.get(r, 0) for r in REASONS if r not in RESET_REASONS},
+            **{f"resets.{r}": est.counts.get(r, 0) for r in REASONS if r in RESET_REASONS},
+            "resets.clock_jump_back": self.n_clock_jumps,
+            "failsafe.mode": fs.mode.value,
+            "failsafe.transitions": self.n_transitions,
+            "failsafe.last_transition_s": "nan" if last_tr is None else f"{last_tr.t:.6f}",
+            "failsafe.last_transition": "none" if last_tr is None else transition_text(last_tr),
+            "failsafe.recent": "; ".join(transition_text(tr) for tr in self.transitions)
+                               or "none",
+            "failsafe.hover_thrust_n": fs.hover_thrust,
+            "saturation.ticks": self.n_sat_ticks,
+            "saturation.thrust": self.n_sat_thrust,
+            "saturation.torque": self.n_sat_torque,
+            "saturation.adaptation_skipped": self.n_windup_skips,
+            "guard.substituted_commands": self.n_substituted,
+            "guard.last_substitution": self.last_substitution,
+            "guard.nonfinite_disturbance": self.n_nonfinite_disturbance,
+            "ticks_bad_dt": self.n_bad_dt,
+            "commands_published": self.n_commands,
+            "theta_norms": list(diag.weight_norms),
+            "theta_bounds": list(diag.weight_bounds),
+            "psi_norm": diag.psi_norm,
+            "psi_bound": diag.psi_bound,
+            "projection_active": bool(diag.projection_active),
+            "adaptation_frozen": self.frozen or fs.mode is not Mode.NOMINAL,
+            "adaptive_resets": self.n_adaptive_resets,
+        }
+        since = "" if last_tr is None else f" since t = {last_tr.t:.3f} s ({last_tr.reason})"
+        new_substitution = self.n_substituted > self._n_substituted_seen
+        self._n_substituted_seen = self.n_substituted
+        if fs.mode is Mode.DISARMED:
+            return LoopStatus("error", f"DISARMED{since}: zero thrust until ~/reset", values)
+        if fs.mode is Mode.HOLD:
+            return LoopStatus("warn", f"failsafe HOLD{since}: adaptation frozen, descending",
+                              values)
+        if not self.publishing:
+            return LoopStatus("warn", "no pose estimate yet: publishing nothing", values)
+        if new_substitution:
+            return LoopStatus("warn", f"command replaced: {self.last_substitution}", values)
+        if stale:
+            return LoopStatus("warn", f"mocap stale: last pose {age:.3f} s old", values)
+        return LoopStatus("ok", "flying", values)
 
 
 def fmt(v: object) -> str:
@@ -375,4 +495,5 @@ def transition_text(tr: Transition) -> str:
     return f"{tr.t:.3f} s {tr.old.value}->{tr.new.value} ({tr.reason})"
 
 
-__all__ = ["ControlLoop", "Event", "PoseOutcome", "TickOutput", "fmt", "transition_text"]
+__all__ = ["ControlLoop", "Event", "LoopParams", "LoopStatus", "PoseOutcome", "TickOutput",
+           "fmt", "transition_text"]

@@ -1,0 +1,83 @@
+"""Sequential simulator speed of this tree against another commit, side by side in one run.
+
+    .venv/bin/python bench/bench_sim_speed.py --old 30a5f49 --scenario clelia_wind --repeats 3
+
+Each repetition runs the same ``quadnn sim`` flight (scenario, controller, seed, duration) once
+in a checkout of ``--old`` (a temporary git worktree) and once in this tree, alternating, each in
+a fresh interpreter with that tree first on ``sys.path``; the wall time of the flight itself
+(imports excluded) is printed per run, then the medians and the ratio new / old. Both trees use
+this venv's packages. The machine may be loaded: the alternation shares the load between them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+SNIPPET = r"""
+import json, sys, time
+try:
+    from quadnn_tools.cli import run_scenario
+except ImportError:
+    from quadnn_ros.cli import run_scenario
+import quadnn_core
+assert quadnn_core.__file__.startswith(sys.argv[1]), quadnn_core.__file__
+t0 = time.perf_counter()
+log, run = run_scenario(sys.argv[2], sys.argv[3], int(sys.argv[4]), duration=float(sys.argv[5]))
+wall = time.perf_counter() - t0
+w = log.t >= 30.0
+import numpy as np
+err = float(np.linalg.norm(log.p[w] - log.p_d[w], axis=1).mean()) if w.any() else float("nan")
+print(json.dumps({"wall_s": wall, "rows": len(log.t), "ss_mean_err_m": err}))
+"""
+
+
+def run_once(tree: Path, args: argparse.Namespace) -> dict[str, float]:
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    out = subprocess.run([sys.executable, "-c", SNIPPET, str(tree), args.scenario,
+                          args.controller, str(args.seed), str(args.duration)],
+                         cwd=tree, env=env, capture_output=True, text=True, check=True)
+    result: dict[str, float] = json.loads(out.stdout.strip().splitlines()[-1])
+    return result
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--old", required=True, help="git revision to compare against")
+    ap.add_argument("--scenario", default="clelia_wind")
+    ap.add_argument("--controller", default="nn")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--duration", type=float, default=60.0)
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        old_tree = Path(tmp) / "old"
+        subprocess.run(["git", "worktree", "add", "--detach", "-q", str(old_tree), args.old],
+                       cwd=ROOT, check=True)
+        try:
+            walls: dict[str, list[float]] = {"old": [], "new": []}
+            for k in range(args.repeats):
+                for name, tree in (("old", old_tree), ("new", ROOT)):
+                    r = run_once(tree, args)
+                    walls[name].append(r["wall_s"])
+                    print(f"run {k} {name}: {r['wall_s']:.2f} s, {r['rows']} rows, "
+                          f"steady-state error {100 * r['ss_mean_err_m']:.2f} cm", flush=True)
+        finally:
+            subprocess.run(["git", "worktree", "remove", "--force", str(old_tree)], cwd=ROOT,
+                           check=False)
+    old, new = statistics.median(walls["old"]), statistics.median(walls["new"])
+    print(f"{args.scenario} {args.controller} {args.duration:g} s: median old {old:.2f} s, "
+          f"new {new:.2f} s, new/old = {new / old:.3f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
