@@ -69,11 +69,13 @@ def flood_main(args: argparse.Namespace) -> int:
     import rclpy
     from builtin_interfaces.msg import Time
     from geometry_msgs.msg import PoseStamped
-    from rclpy.qos import qos_profile_sensor_data
+
+    from msg_bridge.interfaces import POSE
+    from quadnn_ros.qos import profile
 
     rclpy.init()
     node = rclpy.create_node("load_flooder")
-    pub = node.create_publisher(PoseStamped, "/mocap/pose", qos_profile_sensor_data)
+    pub = node.create_publisher(PoseStamped, POSE.name, profile(POSE))
     clock = node.get_clock()
     msg = PoseStamped()
     msg.header.frame_id = "world"
@@ -133,19 +135,21 @@ class Monitor:
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import WrenchStamped
         from rclpy.executors import SingleThreadedExecutor
-        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        from msg_bridge.interfaces import STATUS, WRENCH
+        from quadnn_ros.qos import profile
 
         self._rclpy = rclpy
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
         self.node = rclpy.create_node("load_monitor", context=self.context)
-        reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
         self.lock = threading.Lock()
         self.wrench: list[tuple[float, float, float]] = []  # (arrival, stamp, T)
         self.status: dict[str, str] = {}
-        self.node.create_subscription(WrenchStamped, "/cmd/wrench", self._on_wrench, reliable)
-        self.node.create_subscription(DiagnosticArray, "/quadnn/status", self._on_status,
-                                      reliable)
+        self.node.create_subscription(WrenchStamped, WRENCH.name, self._on_wrench,
+                                      profile(WRENCH, depth=50))
+        self.node.create_subscription(DiagnosticArray, STATUS.name, self._on_status,
+                                      profile(STATUS, depth=50))
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self.thread = threading.Thread(target=self._spin, daemon=True)

@@ -56,9 +56,10 @@ def measure(trigger: str, seconds: float) -> None:
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseStamped, WrenchStamped
     from rclpy.executors import SingleThreadedExecutor
-    from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
+    from msg_bridge.interfaces import POSE, STATUS, WRENCH
     from msg_bridge.messages import pose_to_msg, time_of
+    from quadnn_ros.qos import profile
 
     repo = Path(__file__).resolve().parents[1]
     exe = Path(sys.executable).parent / "controller"
@@ -69,7 +70,7 @@ def measure(trigger: str, seconds: float) -> None:
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     rclpy.init()
     node = rclpy.create_node("latency_bench")
-    pub = node.create_publisher(PoseStamped, "/mocap/pose", qos_profile_sensor_data)
+    pub = node.create_publisher(PoseStamped, POSE.name, profile(POSE))
     pose_pub_times: list[tuple[float, float]] = []  # (stamp, wall publish time)
     arrivals: list[tuple[float, float]] = []  # (wrench stamp, wall arrival)
     lock = threading.Lock()
@@ -78,8 +79,7 @@ def measure(trigger: str, seconds: float) -> None:
         with lock:
             arrivals.append((time_of(msg.header.stamp), time.time()))
 
-    node.create_subscription(WrenchStamped, "/cmd/wrench", on_wrench,
-                             QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    node.create_subscription(WrenchStamped, WRENCH.name, on_wrench, profile(WRENCH, depth=10))
     in_node: list[tuple[float, float]] = []  # the node's own (median, p99) over each 1 s
 
     def on_status(msg: DiagnosticArray) -> None:
@@ -92,7 +92,7 @@ def measure(trigger: str, seconds: float) -> None:
             with lock:
                 in_node.append((med, p99))
 
-    node.create_subscription(DiagnosticArray, "/quadnn/status", on_status, 10)
+    node.create_subscription(DiagnosticArray, STATUS.name, on_status, profile(STATUS))
     ex = SingleThreadedExecutor()
     ex.add_node(node)
     spin = threading.Thread(target=ex.spin, daemon=True)

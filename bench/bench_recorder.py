@@ -8,6 +8,7 @@ and ``/sim/disturbance`` at 45 Hz, ``/quadnn/status`` at 2 Hz (about 560 message
 Every message is a real one of its type (sizes as in flight). After SIGINT the bag is read back
 (:mod:`msg_bridge.bag`) and its message count per topic compared with what was published: a
 drop is a message published (reliable topics) or sent (best-effort) that is not in the file.
+Each topic is published with its QoS from :mod:`msg_bridge.interfaces` (keep-last 1000).
 Bytes per minute are the file size over the recorded span at k = 1.
 
 Run: ``.venv/bin/python bench/bench_recorder.py [--seconds 10] [--factors 1 5 20 50]``.
@@ -25,13 +26,14 @@ import tempfile
 import time
 from pathlib import Path
 
-RATES = {"/mocap/pose": 100.0, "/clock": 140.0, "/cmd/wrench": 45.0,
-         "/quadnn/reference": 45.0, "/quadnn/disturbance_estimate": 45.0,
-         "/quadnn/tick": 45.0, "/sim/ground_truth": 45.0, "/sim/disturbance": 45.0,
-         "/quadnn/status": 2.0}
+from msg_bridge import interfaces as ifc
+
+RATES = {ifc.POSE: 100.0, ifc.CLOCK: 140.0, ifc.WRENCH: 45.0, ifc.REFERENCE: 45.0,
+         ifc.DISTURBANCE_ESTIMATE: 45.0, ifc.TICK: 45.0, ifc.GROUND_TRUTH: 45.0,
+         ifc.DISTURBANCE: 45.0, ifc.STATUS: 2.0}
 
 
-def messages() -> dict[str, object]:
+def messages() -> dict[ifc.Topic, object]:
     import numpy as np
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from rosgraph_msgs.msg import Clock
@@ -42,26 +44,26 @@ def messages() -> dict[str, object]:
 
     x = VehicleState(np.array([0.1, 0.2, -1.0]), np.zeros(3), np.eye(3), np.zeros(3))
     status = DiagnosticArray(status=[DiagnosticStatus(
-        name="quadnn_controller", message="flying",
+        name=ifc.CONTROLLER_NODE, message="flying",
         values=[KeyValue(key=f"key.{i:02d}", value="0.123456") for i in range(45)])])
     return {
-        "/mocap/pose": pose_to_msg(1.0, x.p, x.R),
-        "/clock": Clock(),
-        "/cmd/wrench": wrench_to_msg(1.0, Command(2.4, np.array([0.01, -0.02, 0.0]))),
-        "/quadnn/reference": pose_to_msg(1.0, x.p, x.R),
-        "/quadnn/disturbance_estimate": vector_to_msg(1.0, np.array([0.1, 0.2, 0.3])),
-        "/quadnn/tick": TimeReference(source="quadnn_controller"),
-        "/sim/ground_truth": odometry_to_msg(1.0, x),
-        "/sim/disturbance": vector_to_msg(1.0, np.array([0.1, 0.2, 0.3])),
-        "/quadnn/status": status,
+        ifc.POSE: pose_to_msg(1.0, x.p, x.R),
+        ifc.CLOCK: Clock(),
+        ifc.WRENCH: wrench_to_msg(1.0, Command(2.4, np.array([0.01, -0.02, 0.0]))),
+        ifc.REFERENCE: pose_to_msg(1.0, x.p, x.R),
+        ifc.DISTURBANCE_ESTIMATE: vector_to_msg(1.0, np.array([0.1, 0.2, 0.3])),
+        ifc.TICK: TimeReference(source=ifc.CONTROLLER_NODE),
+        ifc.GROUND_TRUTH: odometry_to_msg(1.0, x),
+        ifc.DISTURBANCE: vector_to_msg(1.0, np.array([0.1, 0.2, 0.3])),
+        ifc.STATUS: status,
     }
 
 
 def run(k: float, seconds: float, out: Path) -> dict[str, float]:
     import rclpy
-    from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 
     from msg_bridge.bag import open_bag
+    from quadnn_ros.qos import profile
 
     domain = random.randint(100, 200)
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
@@ -74,10 +76,7 @@ def run(k: float, seconds: float, out: Path) -> dict[str, float]:
     rclpy.init(context=ctx, domain_id=domain)
     node = rclpy.create_node("recorder_bench", context=ctx)
     msgs = messages()
-    reliable = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
-    pubs = {t: node.create_publisher(type(m), t, reliable if t in
-                                     ("/cmd/wrench", "/sim/ground_truth", "/sim/disturbance",
-                                      "/clock") else qos_profile_sensor_data)
+    pubs = {t: node.create_publisher(type(m), t.name, profile(t, depth=1000))
             for t, m in msgs.items()}
     deadline = time.monotonic() + 20.0
     while not all(p.get_subscription_count() for p in pubs.values()):
@@ -105,7 +104,7 @@ def run(k: float, seconds: float, out: Path) -> dict[str, float]:
     rclpy.try_shutdown(context=ctx)
     got = open_bag(out).counts()
     total_sent = sum(sent.values())
-    total_got = sum(got.get(t, 0) for t in msgs)
+    total_got = sum(got.get(t.name, 0) for t in msgs)
     return {"k": k, "sent_per_s": total_sent / wall, "recorded": total_got, "sent": total_sent,
             "dropped": total_sent - total_got, "bytes": out.stat().st_size, "wall": wall}
 

@@ -17,6 +17,8 @@ from launch.substitutions import LaunchConfiguration, PathJoinSubstitution
 from launch_ros.actions import Node
 from launch_ros.substitutions import FindPackageShare
 
+from msg_bridge.interfaces import CONTROLLER_NODE, CONTROLLER_OUTPUTS, RECORDER_NODE, SIM_NODE
+
 
 def generate_launch_description() -> LaunchDescription:
     params = PathJoinSubstitution([FindPackageShare("quadnn_ros"), "params"])
@@ -25,21 +27,19 @@ def generate_launch_description() -> LaunchDescription:
     bag = LaunchConfiguration("bag")
 
     controller = Node(
-        package="quadnn_ros", executable="controller", name="quadnn_controller",
+        package="quadnn_ros", executable="controller", name=CONTROLLER_NODE,
         parameters=[controller_params, {"use_sim_time": True}], output="screen",
     )
     recorder = Node(
-        package="quadnn_ros", executable="recorder", name="quadnn_recorder",
+        package="quadnn_ros", executable="recorder", name=RECORDER_NODE,
         # as quadnn_ros.closed_loop: sim-time receive times, the sim's topics subscribed once
         # the controller's are matched and its parameters stored (quadnn replay --check)
         parameters=[{"output": bag, "use_sim_time": True, "wait_for_parameters": True,
-                     "wait_for_publishers": ["/cmd/wrench", "/quadnn/reference",
-                                             "/quadnn/disturbance_estimate", "/quadnn/status",
-                                             "/quadnn/tick"]}],
+                     "wait_for_publishers": [t.name for t in CONTROLLER_OUTPUTS]}],
         output="screen",
     )
     sim = Node(
-        package="quadnn_ros", executable="sim", name="quadnn_sim",
+        package="quadnn_ros", executable="sim", name=SIM_NODE,
         # wait for the controller and the recorder on /mocap/pose and /clock, and for the
         # recorder on the ground truth, before the first tick
         parameters=[sim_params, {"mode": "lockstep", "startup.pose_subscribers": 2,

@@ -43,7 +43,7 @@ class ParamSpec:
     """Declaration of one scalar or vector parameter (see :func:`param`)."""
 
     key: str
-    kind: str  # "double", "int", "bool", "string", "double_array"
+    kind: str  # "double", "int", "bool", "string", "double_array", "string_array"
     default: Any
     unit: str
     doc: str
@@ -79,7 +79,8 @@ def param(
 ) -> Any:
     """Declare a dataclass field as a parameter with unit, range and description.
 
-    Vectors are tuples of floats (immutable, so frozen dataclasses stay hashable).
+    Vectors are tuples of floats (immutable, so frozen dataclasses stay hashable); a non-empty
+    tuple of strings is a string array (any length unless ``length`` is given).
     ``read_only`` marks structural parameters (changing them resets adaptive state).
     """
     meta = {
@@ -105,6 +106,8 @@ def _kind_of(default: Any) -> str:
         return "double"
     if isinstance(default, str):
         return "string"
+    if isinstance(default, tuple) and default and all(isinstance(x, str) for x in default):
+        return "string_array"
     if isinstance(default, tuple):
         return "double_array"
     raise TypeError(f"unsupported parameter default {default!r}")
@@ -122,10 +125,11 @@ def specs(cls: type, prefix: str = "") -> list[ParamSpec]:
             out.extend(specs(sub, prefix=f"{key}."))
             continue
         m = f.metadata[_META]
+        kind = _kind_of(f.default)
         out.append(
             ParamSpec(
                 key=key,
-                kind=_kind_of(f.default),
+                kind=kind,
                 default=f.default,
                 unit=m["unit"],
                 doc=m["doc"],
@@ -134,7 +138,8 @@ def specs(cls: type, prefix: str = "") -> list[ParamSpec]:
                 lo_open=m["lo_open"],
                 hi_open=m["hi_open"],
                 length=m["length"] if m["length"] is not None else (
-                    len(f.default) if isinstance(f.default, tuple) else None
+                    len(f.default) if isinstance(f.default, tuple) and kind == "double_array"
+                    else None
                 ),
                 choices=m["choices"],
                 read_only=m["read_only"],
@@ -196,6 +201,17 @@ def coerce(spec: ParamSpec, value: Any, source: str = "", *, lenient: bool = Fal
         if spec.choices is not None and value not in spec.choices:
             raise ConfigError(source, key, f"value {value!r} not one of {list(spec.choices)}")
         return value
+    if spec.kind == "string_array":
+        if isinstance(value, str | bytes) or not hasattr(value, "__len__"):
+            raise ConfigError(source, key, f"expected a list of strings, got {value!r}")
+        items = list(value)
+        if spec.length is not None and len(items) != spec.length:
+            raise ConfigError(source, key, f"expected a list of {spec.length} strings, got "
+                              f"{len(items)} items")
+        for i, item in enumerate(items):
+            if not isinstance(item, str):
+                raise ConfigError(source, key, f"item {i} is {item!r}, expected a string")
+        return tuple(items)
     # double_array
     if isinstance(value, str | bytes) or not hasattr(value, "__len__"):
         raise ConfigError(source, key, f"expected a list of {spec.length} doubles, got {value!r}")

@@ -40,22 +40,15 @@ from typing import Any
 
 import yaml
 
+from msg_bridge.interfaces import CONTROLLER_NODE, CONTROLLER_OUTPUTS, RECORDER_NODE, SIM_NODE
 from quadnn_core.config import ConfigError, specs, to_mapping
 from quadnn_core.controllers.nn_config import VehicleModel
 from quadnn_core.controllers.registry import CONTROLLERS, make_controller
 from quadnn_core.sim import ExitStatus, SimLog
 from quadnn_core.trajectories import TRAJECTORIES
-from quadnn_tools.params_files import (
-    CONTROLLER_NODE,
-    SIM_NODE,
-    RunConfig,
-    load_scenario,
-    resolve_run,
-)
+from quadnn_tools.params_files import RunConfig, load_scenario, resolve_run
 
-RECORDER_NODE = "quadnn_recorder"
-CONTROLLER_TOPICS = ("/cmd/wrench", "/quadnn/reference", "/quadnn/disturbance_estimate",
-                     "/quadnn/status", "/quadnn/tick")
+CONTROLLER_TOPICS = tuple(t.name for t in CONTROLLER_OUTPUTS)
 NODES = ("controller", "recorder", "sim")
 #: Exit codes of the sim node (quadnn_ros.nodes.sim).
 SIM_OK, SIM_NONFINITE = 0, 3

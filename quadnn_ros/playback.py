@@ -1,9 +1,10 @@
 """``quadnn replay BAG`` without ``--check``: publish a bag over DDS, like ``ros2 bag play``.
 
-Every message (or those of ``topics``) is published raw, with its recorded QoS reliability, at
-its recorded ``log_time`` spacing divided by ``rate``; ``clock`` also publishes ``/clock`` from
-the bag's times (the recorded ``/clock`` topic is then skipped), so nodes with ``use_sim_time``
-follow the bag. The controller node can be driven by it.
+Every message (or those of ``topics``) is published raw, with its recorded QoS reliability
+(keep-last ``PUBLISH_DEPTH``), at its recorded ``log_time`` spacing divided by ``rate``;
+``clock`` also publishes ``/clock`` from the bag's times (the recorded ``/clock`` topic is then
+skipped), so nodes with ``use_sim_time`` follow the bag. The controller node can be driven by
+it.
 """
 
 from __future__ import annotations
@@ -15,11 +16,16 @@ from pathlib import Path
 
 import rclpy
 import yaml
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
 from msg_bridge.bag import Bag, BagError, BagMessage, message_class, open_bag
+from msg_bridge.interfaces import BEST_EFFORT, CLOCK, RELIABLE, REPLAY_NODE, QoS
 from quadnn_core.config import ConfigError
+from quadnn_ros.qos import profile
+
+#: Keep-last depth of each publisher (a bag topic may be any topic: its recorded reliability is
+#: used, not the interfaces' QoS).
+PUBLISH_DEPTH = 100
 
 
 @dataclass
@@ -59,13 +65,13 @@ def play_bag(path: Path | str, *, rate: float = 1.0, topics: Sequence[str] | Non
         if t not in types:
             raise BagError(bag.path, f"not in the bag (topics: {', '.join(sorted(types))})", t)
     if clock:
-        chosen = [t for t in chosen if t != "/clock"]
+        chosen = [t for t in chosen if t != CLOCK.name]
     msgs: list[BagMessage] = list(bag.messages(chosen))
     stats = PlayStats({t: 0 for t in chosen})
     if not msgs:
         return stats
     rclpy.init()
-    node = rclpy.create_node("quadnn_replay")
+    node = rclpy.create_node(REPLAY_NODE)
     try:
         pubs = {}
         for t in chosen:
@@ -74,11 +80,9 @@ def play_bag(path: Path | str, *, rate: float = 1.0, topics: Sequence[str] | Non
             except (ImportError, AttributeError, ValueError):
                 raise BagError(bag.path, f"cannot publish type {types[t]!r}: not installed",
                                t) from None
-            rel = ReliabilityPolicy.RELIABLE if _reliable(bag, t) else \
-                ReliabilityPolicy.BEST_EFFORT
-            pubs[t] = node.create_publisher(cls, t, QoSProfile(
-                history=HistoryPolicy.KEEP_LAST, depth=100, reliability=rel))
-        clock_pub = node.create_publisher(Clock, "/clock", 10) if clock else None
+            rel = RELIABLE if _reliable(bag, t) else BEST_EFFORT
+            pubs[t] = node.create_publisher(cls, t, profile(QoS(rel, PUBLISH_DEPTH)))
+        clock_pub = node.create_publisher(Clock, CLOCK.name, profile(CLOCK)) if clock else None
         waited = [*pubs.values(), *([clock_pub] if clock_pub is not None else [])]
         deadline = time.monotonic() + wait_for_subscribers
         while wait_for_subscribers > 0 and time.monotonic() < deadline and \

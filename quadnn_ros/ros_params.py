@@ -32,7 +32,9 @@ _TYPES = {
     "bool": ParameterType.PARAMETER_BOOL,
     "string": ParameterType.PARAMETER_STRING,
     "double_array": ParameterType.PARAMETER_DOUBLE_ARRAY,
+    "string_array": ParameterType.PARAMETER_STRING_ARRAY,
 }
+_ARRAYS = frozenset({"double_array", "string_array"})
 _BIG = sys.float_info.max
 
 
@@ -59,7 +61,7 @@ def descriptor(spec: ParamSpec, name: str, *, read_only: bool = False) -> Parame
 
 
 def _default(spec: ParamSpec) -> Any:
-    return list(spec.default) if spec.kind == "double_array" else spec.default
+    return list(spec.default) if spec.kind in _ARRAYS else spec.default
 
 
 def declare_config(node: Node, cls: type, prefix: str = "", *,
@@ -85,7 +87,7 @@ def read_config(node: Node, cls: type[T], prefix: str = "", *, source: str = "",
             v = overrides[name]
         else:
             v = node.get_parameter(name).value
-        values[spec.key] = list(v) if spec.kind == "double_array" else v
+        values[spec.key] = list(v) if spec.kind in _ARRAYS else v
     return from_mapping(cls, values, source=source or node.get_name())
 
 

@@ -26,6 +26,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from msg_bridge.interfaces import CLOCK, WRENCH
+
 
 def cmd_replay(args: argparse.Namespace) -> int:
     from quadnn_tools.replay import check_bag, parse_overrides
@@ -110,8 +112,8 @@ def add_bag_parsers(sub: Any) -> None:
     r = sub.add_parser("replay", help="play a bag over DDS, or --check: recompute its commands")
     r.add_argument("bag", type=Path)
     r.add_argument("--check", action="store_true",
-                   help="recompute every /cmd/wrench from the recorded poses and parameters and "
-                        "compare; exit 1 on a difference")
+                   help=f"recompute every {WRENCH.name} from the recorded poses and parameters "
+                        "and compare; exit 1 on a difference")
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="--check: override a controller parameter (YAML value), repeatable")
     r.add_argument("--params", type=Path, default=None,
@@ -122,7 +124,7 @@ def add_bag_parsers(sub: Any) -> None:
     r.add_argument("--rate", type=float, default=1.0, help="playback speed factor")
     r.add_argument("--topics", nargs="+", default=None, help="play only these topics")
     r.add_argument("--clock", action="store_true",
-                   help="publish /clock from the bag's times (for use_sim_time nodes)")
+                   help=f"publish {CLOCK.name} from the bag's times (for use_sim_time nodes)")
     r.add_argument("--wait", type=float, default=2.0,
                    help="wall s to wait for subscribers before playing")
     r.set_defaults(func=cmd_replay, player=None)

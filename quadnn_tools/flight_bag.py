@@ -29,13 +29,15 @@ from typing import Any
 import numpy as np
 import yaml
 
+from msg_bridge import interfaces as ifc
 from msg_bridge.bag import Bag, BagError, open_bag
 from msg_bridge.encoding import RUN_RECORD
 from quadnn_core.sim import ExitStatus, SimLog
 
-POSE, WRENCH, REFERENCE = "/mocap/pose", "/cmd/wrench", "/quadnn/reference"
-TRUTH, D_TRUE, D_HAT, STATUS = ("/sim/ground_truth", "/sim/disturbance",
-                                "/quadnn/disturbance_estimate", "/quadnn/status")
+# the interfaces' default names
+POSE, WRENCH, REFERENCE = ifc.POSE.name, ifc.WRENCH.name, ifc.REFERENCE.name
+TRUTH, D_TRUE, D_HAT, STATUS = (ifc.GROUND_TRUTH.name, ifc.DISTURBANCE.name,
+                                ifc.DISTURBANCE_ESTIMATE.name, ifc.STATUS.name)
 
 
 def _ns(stamp: Any) -> int:
@@ -116,7 +118,7 @@ def read_flight(path: Path | str) -> tuple[SimLog, dict[str, int]]:
         truth = _estimated_states(bag, stamps)
         source = "mocap (estimator)"
     else:
-        bag.require(TRUTH, "the vehicle state (or mocap poses on /mocap/pose)")
+        bag.require(TRUTH, f"the vehicle state (or mocap poses on {POSE})")
         raise AssertionError("unreachable")
     ref = {m.publish_time: pose_from_msg(bag.decode(m))[1] for m in bag.messages([REFERENCE])} \
         if counts.get(REFERENCE, 0) else {}
@@ -306,19 +308,16 @@ def write_sim_bag(log: SimLog, path: Path | str, *, run: dict[str, Any] | None =
             t = float(log.t[i])
             ns = round(t * 1e9)
             x = VehicleState(log.p[i], log.v[i], log.R[i], log.Omega[i])
-            msgs: list[tuple[str, str, Any]] = [
-                (TRUTH, "nav_msgs/msg/Odometry", odometry_to_msg(t, x)),
-                (WRENCH, "geometry_msgs/msg/WrenchStamped",
-                 wrench_to_msg(t, Command(float(log.T[i]), log.tau[i]))),
-                (REFERENCE, "geometry_msgs/msg/PoseStamped", pose_to_msg(t, log.p_d[i], eye))]
+            msgs: list[tuple[ifc.Topic, Any]] = [
+                (ifc.GROUND_TRUTH, odometry_to_msg(t, x)),
+                (ifc.WRENCH, wrench_to_msg(t, Command(float(log.T[i]), log.tau[i]))),
+                (ifc.REFERENCE, pose_to_msg(t, log.p_d[i], eye))]
             if np.isfinite(log.d_hat[i]).all():
-                msgs.append((D_HAT, "geometry_msgs/msg/Vector3Stamped",
-                             vector_to_msg(t, log.d_hat[i])))
+                msgs.append((ifc.DISTURBANCE_ESTIMATE, vector_to_msg(t, log.d_hat[i])))
             if np.isfinite(log.d_true[i]).all():
-                msgs.append((D_TRUE, "geometry_msgs/msg/Vector3Stamped",
-                             vector_to_msg(t, log.d_true[i])))
-            for topic, type_name, msg in msgs:
-                w.write_message(topic, type_name, msg, ns, ns)
+                msgs.append((ifc.DISTURBANCE, vector_to_msg(t, log.d_true[i])))
+            for topic, msg in msgs:
+                w.write_message(topic.name, topic.type, msg, ns, ns)
                 n += 1
         w.finish()
     return n

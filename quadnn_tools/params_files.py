@@ -16,12 +16,10 @@ from typing import Any
 
 import yaml
 
+from msg_bridge.interfaces import CONTROLLER_NODE, SIM_NODE
 from quadnn_core.airframe import AirframeParams
 from quadnn_core.config import ConfigError, from_mapping
 from quadnn_core.sim import SimConfig
-
-CONTROLLER_NODE = "quadnn_controller"
-SIM_NODE = "quadnn_sim"
 
 
 def params_dir() -> Path:

@@ -31,6 +31,10 @@ be: the node does not integrate across them (:class:`~quadnn_core.control.stack.
 **Playback** (``quadnn replay BAG`` without ``--check``) publishes the bag over DDS: it is
 rclpy code, :mod:`quadnn_ros.playback`.
 
+The controller's ``topics.*`` parameters are not part of its settings but of its interface
+(:class:`msg_bridge.interfaces.TopicNames`): recorded ones are validated against that
+dataclass (an unknown ``topics.*`` name is refused like any other) and name the topics read.
+
 Exit codes (CLI): 0 pass / played, 1 mismatch, 2 bad input (bag, parameters; one line naming the
 file, topic or key).
 """
@@ -47,9 +51,15 @@ import yaml
 
 from msg_bridge.bag import Bag, BagError, open_bag
 from msg_bridge.encoding import PARAMETERS_RECORD
-from quadnn_core.config import ConfigError, flatten
+from msg_bridge.interfaces import (
+    CONTROLLER_NODE,
+    PARAMETER_EVENTS,
+    TOPICS_PREFIX,
+    TopicNames,
+    fully_qualified,
+)
+from quadnn_core.config import ConfigError, ParamSpec, flatten, from_mapping, specs
 from quadnn_core.control.settings import (
-    NODE_NAME,
     Settings,
     all_specs,
     block_names,
@@ -60,7 +70,8 @@ from quadnn_core.control.settings import (
 )
 from quadnn_core.control.stack import ControlLoop, TickOutput
 
-CONTROLLER_NODE = f"/{NODE_NAME}"
+#: How the parameter services and ``/parameter_events`` name the controller.
+CONTROLLER_FQN = fully_qualified(CONTROLLER_NODE)
 WRENCH_FIELDS = ("force.x", "force.y", "force.z", "torque.x", "torque.y", "torque.z")
 ATOL, RTOL = 1e-9, 1e-9
 #: Receive times further than this from the stamps (median) are taken to be on another clock.
@@ -69,7 +80,7 @@ SAME_CLOCK_NS = 1_000_000_000
 
 # -- parameters ---------------------------------------------------------------------------------
 
-def recorded_parameters(bag: Bag, node: str = CONTROLLER_NODE) -> tuple[dict[str, Any], int]:
+def recorded_parameters(bag: Bag, node: str = CONTROLLER_FQN) -> tuple[dict[str, Any], int]:
     """The parameters the recorder stored for ``node`` and the recorder clock then (ns)."""
     record = bag.metadata.get(f"{PARAMETERS_RECORD}{node}")
     if record is None:
@@ -89,7 +100,7 @@ def recorded_parameters(bag: Bag, node: str = CONTROLLER_NODE) -> tuple[dict[str
     return values, stamp
 
 
-def params_yaml(bag: Bag, node: str = CONTROLLER_NODE) -> str:
+def params_yaml(bag: Bag, node: str = CONTROLLER_FQN) -> str:
     """The parameters stored for ``node`` as a ROS 2 ``--params-file`` (``quadnn bag params``):
     start the node with exactly the configuration the bag was flown with (rclpy's own
     ``start_type_description_service`` and ``qos_overrides.*`` are left out)."""
@@ -102,7 +113,7 @@ def params_yaml(bag: Bag, node: str = CONTROLLER_NODE) -> str:
     return yaml.safe_dump({node.lstrip("/"): {"ros__parameters": nest(keep)}}, sort_keys=False)
 
 
-def params_file_values(path: Path, node: str = NODE_NAME) -> dict[str, Any]:
+def params_file_values(path: Path, node: str = CONTROLLER_NODE) -> dict[str, Any]:
     """The flat parameters of ``node`` in a ROS 2 ``--params-file``."""
     from quadnn_tools.params_files import read_yaml
 
@@ -116,10 +127,30 @@ def params_file_values(path: Path, node: str = NODE_NAME) -> dict[str, Any]:
     return flatten(params)
 
 
+def declared_specs() -> dict[str, ParamSpec]:
+    """Every parameter the controller node declares: its settings and its ``topics.*``."""
+    return {**all_specs(), **{f"{TOPICS_PREFIX}{s.key}": s for s in specs(TopicNames)}}
+
+
+def split_topics(values: Mapping[str, Any], *, source: str
+                 ) -> tuple[TopicNames, dict[str, Any]]:
+    """The ``topics.*`` of a flat parameter mapping as :class:`TopicNames` (validated: an
+    unknown ``topics.*`` name or a non-string is refused), and the other parameters."""
+    names = {k.removeprefix(TOPICS_PREFIX): plain(v) for k, v in values.items()
+             if k.startswith(TOPICS_PREFIX)}
+    try:
+        topics = from_mapping(TopicNames, names, source=source)
+    except ConfigError as exc:
+        raise ConfigError(source, f"{TOPICS_PREFIX}{exc.key}",
+                          exc.message.replace("(known: ", f"(known {TOPICS_PREFIX}*: ")
+                          ) from None
+    return topics, {k: v for k, v in values.items() if not k.startswith(TOPICS_PREFIX)}
+
+
 def parse_overrides(items: Iterable[str]) -> dict[str, Any]:
     """``KEY=VALUE`` strings (VALUE in YAML: ``1.5``, ``[1.0, 2.0]``, ``true``) -> mapping,
     ints written for a double parameter taken as doubles. Raises :class:`ConfigError`."""
-    table = all_specs()
+    table = declared_specs()
     out: dict[str, Any] = {}
     for item in items:
         key, sep, text = item.partition("=")
@@ -127,7 +158,8 @@ def parse_overrides(items: Iterable[str]) -> dict[str, Any]:
         if not sep or not key:
             raise ConfigError("--set", item, "expected KEY=VALUE")
         if key not in table:
-            raise ConfigError("--set", key, f"unknown parameter (not declared by {NODE_NAME})")
+            raise ConfigError("--set", key,
+                              f"unknown parameter (not declared by {CONTROLLER_NODE})")
         try:
             value = yaml.safe_load(text)
         except yaml.YAMLError:
@@ -144,12 +176,12 @@ def parse_overrides(items: Iterable[str]) -> dict[str, Any]:
 
 def _param_events(bag: Bag, node: str) -> list[tuple[int, dict[str, Any]]]:
     """``(stamp ns, {name: value})`` of the recorded parameter changes of ``node``."""
-    if "/parameter_events" not in bag.topics():
+    if PARAMETER_EVENTS.name not in bag.topics():
         return []
     from msg_bridge.messages import parameter_value
 
     out = []
-    for m in bag.messages(["/parameter_events"]):
+    for m in bag.messages([PARAMETER_EVENTS.name]):
         ev = bag.decode(m)
         if ev.node != node:
             continue
@@ -221,16 +253,17 @@ def _fields(msg: Any) -> tuple[float, ...]:
 
 
 def _settings_for(bag: Bag, params_file: Path | None, overrides: Mapping[str, Any]
-                  ) -> tuple[Settings, dict[str, Any], str, int]:
+                  ) -> tuple[Settings, TopicNames, dict[str, Any], str, int]:
     if params_file is not None:
         values, taken_ns, source = params_file_values(params_file), 0, str(params_file)
     else:
         values, taken_ns = recorded_parameters(bag)
-        source = f"{bag.path} (metadata {PARAMETERS_RECORD}{CONTROLLER_NODE})"
+        source = f"{bag.path} (metadata {PARAMETERS_RECORD}{CONTROLLER_FQN})"
     values = {**values, **overrides}
     if overrides:
         source += " with " + ", ".join(f"{k}={v!r}" for k, v in overrides.items())
-    return settings_from_values(values, source=source), values, source, taken_ns
+    topics, values = split_topics(values, source=source)
+    return settings_from_values(values, source=source), topics, values, source, taken_ns
 
 
 def check_bag(path: Path | str, *, overrides: Mapping[str, Any] | None = None,
@@ -244,16 +277,15 @@ def check_bag(path: Path | str, *, overrides: Mapping[str, Any] | None = None,
     from msg_bridge.messages import pose_from_msg, wrench_to_msg
 
     bag = open_bag(path)
-    settings, values, source, taken_ns = _settings_for(bag, params_file, overrides or {})
-    topics = settings.topics
+    settings, topics, values, source, taken_ns = _settings_for(bag, params_file, overrides or {})
     bag.require(topics.pose, "the mocap poses the controller flew on")
     bag.require(topics.wrench, "the commands to compare")
     report = CheckReport(bag.path, topics.wrench, source, atol, rtol)
     events = [] if params_file is not None else \
-        [e for e in _param_events(bag, CONTROLLER_NODE) if e[0] > taken_ns]
+        [e for e in _param_events(bag, CONTROLLER_FQN) if e[0] > taken_ns]
     if events:
         report.notes.append(f"applying {len(events)} recorded parameter change(s) of "
-                            f"{CONTROLLER_NODE}")
+                            f"{CONTROLLER_FQN}")
     loop = ControlLoop(settings)
     # which poses each tick had: the node's /quadnn/tick (exact), else their stamps (lockstep)
     used: dict[int, int] = {}
@@ -288,7 +320,8 @@ def check_bag(path: Path | str, *, overrides: Mapping[str, Any] | None = None,
                           else base + applied < version[t_ns]):
             applied += 1
             _stamp, change = events.pop(0)
-            values.update(change)
+            # topics.* are read-only: the node refuses a live change of them
+            values.update({k: v for k, v in change.items() if not k.startswith(TOPICS_PREFIX)})
             new = settings_from_values(values, source=source)
             loop.reconfigure(new, set(change), block_names=names["block"],
                              structural=names["structural"], estimator_names=names["estimator"])

@@ -34,9 +34,11 @@ from typing import Any
 
 import yaml
 
+from msg_bridge import interfaces as ifc
+
 REPO = Path(__file__).resolve().parents[1]
 CONTROLLER_EXE = Path(sys.executable).parent / "controller"
-NODE = "quadnn_controller"
+NODE = ifc.CONTROLLER_NODE
 
 #: The node parameters to add to params/controller.yaml (under quadnn_controller:
 #: ros__parameters:); the values are the node's defaults.
@@ -53,12 +55,6 @@ failsafe:                         # quadnn_core.failsafe.FailsafeParams (NOMINAL
 limits:                           # quadnn_core.guards.OutputLimits (X layout, 1.363 N rotors)
   thrust_max: 5.4519075           # N, T clamped to [0, thrust_max]
   torque_max: [0.19275403818258985, 0.19275403818258985, 0.04361526]  # N m, |tau_i| <= this
-topics:                           # read-only
-  pose: /mocap/pose               # geometry_msgs/PoseStamped in (sensor-data QoS)
-  wrench: /cmd/wrench             # geometry_msgs/WrenchStamped out (FLU; reliable, keep-last 1)
-  reference: /quadnn/reference    # geometry_msgs/PoseStamped out (ENU)
-  disturbance: /quadnn/disturbance_estimate  # geometry_msgs/Vector3Stamped, d_hat, ENU, m/s^2
-  status: /quadnn/status          # diagnostic_msgs/DiagnosticArray, 2 Hz
 reference:                        # t_ref = node clock - stamp of the first accepted pose
   type: hover                     # clelia | hover | figure8 | descend_climb
   # Flat union of every trajectory's fields; only those of `type` are used. NED, SI.
@@ -243,9 +239,10 @@ class Rig:
         from geometry_msgs.msg import PoseStamped, Vector3Stamped, WrenchStamped
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.parameter_client import AsyncParameterClient
-        from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
         from rosgraph_msgs.msg import Clock
         from std_srvs.srv import SetBool, Trigger
+
+        from quadnn_ros.qos import profile
 
         os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
         self._rclpy = rclpy
@@ -267,23 +264,24 @@ class Rig:
                                    tuple[float, ...] | None]] = []
         self._jump_to: int | None = None
         self._lock = threading.Lock()
-        reliable = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
         self.wrench, self.status, self.reference, self.disturbance = (
             Received(), Received(), Received(), Received())
         n = self.node
-        self.pose_pub = n.create_publisher(PoseStamped, "/mocap/pose", qos_profile_sensor_data)
-        n.create_subscription(WrenchStamped, "/cmd/wrench", self.wrench.add, reliable)
-        n.create_subscription(DiagnosticArray, "/quadnn/status", self.status.add, reliable)
-        n.create_subscription(PoseStamped, "/quadnn/reference", self.reference.add, reliable)
-        n.create_subscription(Vector3Stamped, "/quadnn/disturbance_estimate",
-                              self.disturbance.add, reliable)
-        self.reset_client = n.create_client(Trigger, f"/{NODE}/reset")
-        self.adapt_client = n.create_client(SetBool, f"/{NODE}/set_adaptation")
-        self.params = AsyncParameterClient(n, f"/{NODE}")
+        self.pose_pub = n.create_publisher(PoseStamped, ifc.POSE.name, profile(ifc.POSE))
+        # every message kept: a deeper queue than the node's publishers
+        for topic, cls, got in ((ifc.WRENCH, WrenchStamped, self.wrench),
+                                (ifc.STATUS, DiagnosticArray, self.status),
+                                (ifc.REFERENCE, PoseStamped, self.reference),
+                                (ifc.DISTURBANCE_ESTIMATE, Vector3Stamped, self.disturbance)):
+            n.create_subscription(cls, topic.name, got.add, profile(topic, depth=50))
+        node = ifc.fully_qualified(NODE)
+        self.reset_client = n.create_client(Trigger, f"{node}/reset")
+        self.adapt_client = n.create_client(SetBool, f"{node}/set_adaptation")
+        self.params = AsyncParameterClient(n, node)
         self._PoseStamped = PoseStamped
         if sim_clock:
             self._Clock = Clock
-            self.clock_pub = n.create_publisher(Clock, "/clock", 10)
+            self.clock_pub = n.create_publisher(Clock, ifc.CLOCK.name, profile(ifc.CLOCK))
             n.create_timer(clock_step, self._on_clock)
         else:
             n.create_timer(1.0 / pose_rate, self._on_pose_timer)

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import pytest
 
+from msg_bridge import interfaces as ifc
 from quadnn_core.controllers.registry import CONTROLLERS
 
 pytest.importorskip("rclpy")
@@ -56,7 +57,7 @@ def test_changing_one_gain_fails_the_check_naming_the_first_message(
         controller: str, gain: str, capsys: pytest.CaptureFixture[str]) -> None:
     assert quadnn("replay", GOLDEN[controller], "--check", "--set", gain) == 1
     out = capsys.readouterr().out
-    assert "FAIL" in out and "first: /cmd/wrench message #" in out, out
+    assert "FAIL" in out and f"first: {ifc.WRENCH.name} message #" in out, out
     assert "recomputed" in out and "recorded" in out
     assert gain.split("=")[0] in out  # the report says which parameters it used
 
@@ -86,7 +87,7 @@ def test_every_reader_reads_the_golden_bags_message_for_message() -> None:
                 theirs[conn.topic] += 1
         assert theirs == ours
         assert Counter(m.channel.topic for m in read_ros2_messages(str(bag_path))) == ours
-        assert {"/mocap/pose", "/cmd/wrench", "/quadnn/tick", "/sim/ground_truth"} <= set(ours)
+        assert {ifc.POSE.name, ifc.WRENCH.name, ifc.TICK.name, ifc.GROUND_TRUTH.name} <= set(ours)
 
 
 def test_golden_bags_store_the_controller_parameters_and_the_run() -> None:
@@ -210,10 +211,10 @@ def _copy_without(src_path: Path, dst: Path, *drop: str) -> None:
 def test_a_bag_without_the_pose_topic_names_the_topic(tmp_path: Path,
                                                       capsys: pytest.CaptureFixture[str]) -> None:
     bag = tmp_path / "nopose.mcap"
-    _copy_without(GOLDEN["nn"], bag, "/mocap/pose")
+    _copy_without(GOLDEN["nn"], bag, ifc.POSE.name)
     assert quadnn("replay", bag, "--check") == 2
     line = error_line(capsys)
-    assert str(bag) in line and "topic /mocap/pose" in line and "no messages" in line
+    assert str(bag) in line and f"topic {ifc.POSE.name}" in line and "no messages" in line
 
 
 def test_a_flight_without_ground_truth_is_measured_from_the_mocap(
@@ -221,7 +222,7 @@ def test_a_flight_without_ground_truth_is_measured_from_the_mocap(
     """A real flight has no /sim/ground_truth: the state comes from the poses through the
     node's estimator, and the metrics agree with the truth to the mocap's noise."""
     bag = tmp_path / "real.mcap"
-    _copy_without(GOLDEN["nn"], bag, "/sim/ground_truth", "/sim/disturbance")
+    _copy_without(GOLDEN["nn"], bag, ifc.GROUND_TRUTH.name, ifc.DISTURBANCE.name)
     assert quadnn("metrics", bag, "--ss-start", "5") == 0
     mocap = json.loads(capsys.readouterr().out)
     assert quadnn("metrics", GOLDEN["nn"], "--ss-start", "5") == 0
@@ -236,19 +237,20 @@ def test_a_flight_without_ground_truth_is_measured_from_the_mocap(
 def test_a_type_that_cannot_be_decoded_names_topic_and_type(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     bag = tmp_path / "foreign.mcap"
-    _write_bag(bag, {"/cmd/wrench": "foo_msgs/msg/Bar"})
+    _write_bag(bag, {ifc.WRENCH.name: "foo_msgs/msg/Bar"})
     assert quadnn("metrics", bag) == 2
     line = error_line(capsys)
-    assert "topic /cmd/wrench" in line and "foo_msgs/msg/Bar" in line
+    assert f"topic {ifc.WRENCH.name}" in line and "foo_msgs/msg/Bar" in line
 
 
 def test_bytes_that_do_not_decode_name_the_message(tmp_path: Path,
                                                    capsys: pytest.CaptureFixture[str]) -> None:
     bag = tmp_path / "garbage.mcap"
-    _write_bag(bag, {"/cmd/wrench": "geometry_msgs/msg/WrenchStamped"}, payload=b"\x00\x01")
+    _write_bag(bag, {ifc.WRENCH.name: "geometry_msgs/msg/WrenchStamped"}, payload=b"\x00\x01")
     assert quadnn("metrics", bag) == 2
     line = error_line(capsys)
-    assert "topic /cmd/wrench" in line and "message #0" in line and "does not decode" in line
+    assert f"topic {ifc.WRENCH.name}" in line and "message #0" in line and \
+        "does not decode" in line
 
 
 def test_recover_rewrites_a_truncated_bag_that_every_reader_opens(
@@ -295,10 +297,10 @@ def test_playing_a_bag_with_its_clock_drives_the_controller_node(tmp_path: Path)
            "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     with rig(domain) as r, controller_process(params, domain) as proc:
         # the rig hears the node's commands before the bag starts (discovery takes up to 3 s)
-        wait_until(lambda: r.node.count_publishers("/cmd/wrench") > 0, 20.0, "the node", proc)
+        wait_until(lambda: r.node.count_publishers(ifc.WRENCH.name) > 0, 20.0, "the node", proc)
         play = subprocess.run(
             [sys.executable, "-m", "quadnn_ros.cli", "replay", str(GOLDEN["nn"]), "--topics",
-             "/mocap/pose", "--clock", "--rate", "2", "--wait", "15"],
+             ifc.POSE.name, "--clock", "--rate", "2", "--wait", "15"],
             env=env, capture_output=True, text=True, timeout=120)
         assert play.returncode == 0, play.stderr
         assert "published 1001 messages" in play.stdout  # 10 s of 100 Hz poses
@@ -322,9 +324,9 @@ def test_quadnn_sim_mcap_writes_a_bag_the_bag_tools_and_other_readers_read(
                   "--json", js) == 0
     with AnyReader([bag]) as r:
         topics = Counter(c.topic for c, _t, _d in r.messages())
-    assert set(topics) == {"/sim/ground_truth", "/cmd/wrench", "/quadnn/reference",
-                           "/quadnn/disturbance_estimate", "/sim/disturbance"}
-    assert topics["/cmd/wrench"] == 800  # 100 Hz rows of the 1 kHz log
+    assert set(topics) == {ifc.GROUND_TRUTH.name, ifc.WRENCH.name, ifc.REFERENCE.name,
+                           ifc.DISTURBANCE_ESTIMATE.name, ifc.DISTURBANCE.name}
+    assert topics[ifc.WRENCH.name] == 800  # 100 Hz rows of the 1 kHz log
     capsys.readouterr()
     assert quadnn("metrics", bag, "--ss-start", "4") == 0
     from_bag = json.loads(capsys.readouterr().out)
@@ -337,7 +339,7 @@ def test_quadnn_sim_mcap_writes_a_bag_the_bag_tools_and_other_readers_read(
     assert from_bag["ss_mean_err_m"] == pytest.approx(direct["ss_mean_err_m"], rel=0.02)
     assert from_bag["scenario"] == "hover" and from_bag["controller"] == "nn"
     assert quadnn("replay", bag, "--check") == 2  # no poses, no parameters: said clearly
-    assert "no parameters of /quadnn_controller" in error_line(capsys)
+    assert f"no parameters of {ifc.fully_qualified(ifc.CONTROLLER_NODE)}" in error_line(capsys)
 
 
 @pytest.mark.ros
@@ -364,9 +366,9 @@ def test_a_live_gain_change_mid_flight_is_recorded_and_replayed_exactly(tmp_path
     rclpy.init(context=ctx, domain_id=domain)
     node = rclpy.create_node("live_tuner", context=ctx)
     clock = {"t": 0.0}
-    node.create_subscription(Clock, "/clock", lambda m: clock.update(
+    node.create_subscription(Clock, ifc.CLOCK.name, lambda m: clock.update(
         t=m.clock.sec + 1e-9 * m.clock.nanosec), 10)
-    client = AsyncParameterClient(node, "/quadnn_controller")
+    client = AsyncParameterClient(node, ifc.fully_qualified(ifc.CONTROLLER_NODE))
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     threading.Thread(target=ex.spin, daemon=True).start()

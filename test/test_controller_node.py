@@ -28,6 +28,8 @@ from ros_helpers_controller import (  # noqa: E402
     write_params,
 )
 
+from msg_bridge import interfaces as ifc  # noqa: E402
+
 pytestmark = [
     pytest.mark.ros,
     pytest.mark.skipif(not CONTROLLER_EXE.exists(), reason="controller script not installed"),
@@ -244,6 +246,9 @@ def test_live_unstable_beta_is_refused_and_valid_changes_apply(flying: Any) -> N
     assert set_param(r, "failsafe.stale_timeout", 0.2).successful
     assert set_param(r, "limits.torque_max", [0.1, 0.1, 0.02]).successful
     assert not set_param(r, "limits.thrust_max", -1.0).successful
+    # the topic names are read-only interface parameters: declared, not changeable live
+    assert get_param(r, "topics.pose") == ifc.POSE.name
+    assert not set_param(r, "topics.pose", "/elsewhere").successful
     # a valid gain change is accepted and keeps the adaptive state
     res = set_param(r, "gains.K_p", [4.0, 4.0, 4.0])
     assert res.successful, res.reason

@@ -8,6 +8,7 @@ from functools import cache
 import numpy as np
 import pytest
 
+from msg_bridge.interfaces import CONTROLLER_NODE
 from quadnn_core.airframe import Airframe
 from quadnn_core.config import ConfigError, from_mapping
 from quadnn_core.controllers.registry import make_controller
@@ -321,7 +322,7 @@ def test_a_stale_estimate_is_dead_reckoned_through_every_torque_sent_since_its_p
 
 
 def test_failsafe_for_a_law_takes_the_model_and_board_the_law_assumes() -> None:
-    block = load_params_file(params_dir() / "controller.yaml", "quadnn_controller")
+    block = load_params_file(params_dir() / "controller.yaml", CONTROLLER_NODE)
     nn = make_controller("nn", block)  # gains.damping: onboard
     fs = Failsafe.for_controller(FailsafeParams(), nn)
     assert fs.inertia == J

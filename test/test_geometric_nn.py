@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from msg_bridge.interfaces import CONTROLLER_NODE, SIM_NODE
 from quadnn_core.airframe import Airframe, AirframeParams
 from quadnn_core.config import ConfigError, from_mapping
 from quadnn_core.controllers.geometric_nn import (
@@ -25,8 +26,6 @@ from quadnn_core.trajectories import Clelia, Hover
 from quadnn_core.types import ReferenceSample, VehicleState
 from quadnn_tools.cli import run_scenario
 from quadnn_tools.params_files import (
-    CONTROLLER_NODE,
-    SIM_NODE,
     load_params_file,
     load_scenario,
     params_dir,

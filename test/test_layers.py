@@ -8,11 +8,16 @@ dependency. Layers (README, "Layout"):
   helpers (``rclpy.serialization``, ``rclpy.parameter``), never a node;
 - ``quadnn_tools``: the ROS-free tools (CLI, compare, sweep, replay check, bags, plots); no rclpy;
 - ``quadnn_ros``: rclpy nodes, playback, the closed-loop runner.
+
+The ROS interfaces (topic and node names) are written once, in ``msg_bridge/interfaces.py``:
+no other first-party module (the packages, the launch file, the tests, the benchmarks) spells
+one of them in a string literal (docstrings aside).
 """
 
 from __future__ import annotations
 
 import ast
+import re
 from collections import defaultdict
 from pathlib import Path
 
@@ -150,3 +155,97 @@ def test_the_code_cites_only_documents_in_the_repository() -> None:
            for i, line in enumerate((ROOT / rel).read_text(encoding="utf-8").splitlines(), 1)
            if "DESIGN.md" in line and rel != "test/test_layers.py"]
     assert not bad, "cites DESIGN.md (not in the repository): " + ", ".join(bad)
+
+
+# -- the interfaces, written once -------------------------------------------------------------
+
+INTERFACES = ROOT / "msg_bridge" / "interfaces.py"
+LAUNCH = ROOT / "launch" / "closed_loop.launch.py"
+#: First-party Python outside the four packages.
+OTHER_FIRST_PARTY = ("launch", "test", "bench")
+#: Where a name may be spelled besides the interfaces module: the controller's name is the
+#: core's (it names its configuration errors; the core cannot import msg_bridge) and the
+#: interfaces re-export it.
+DECLARED_ELSEWHERE = {ROOT / "quadnn_core" / "control" / "settings.py": "controller node"}
+#: What separates a name from its neighbours in a message, a YAML text or a ``-p`` argument.
+_SEPARATORS = re.compile(r"[\s'\"\[\](),:=]+")
+
+
+def interface_names() -> dict[str, str]:
+    """Every topic name and node name (plain and ``/``-qualified) -> what it is."""
+    from msg_bridge import interfaces as ifc
+
+    out = {t.name: f"topic {t.name}" for t in ifc.TOPICS}
+    for what, node in (("controller node", ifc.CONTROLLER_NODE), ("sim node", ifc.SIM_NODE),
+                       ("recorder node", ifc.RECORDER_NODE), ("replay node", ifc.REPLAY_NODE)):
+        out[node] = out[ifc.fully_qualified(node)] = what
+    return out
+
+
+def _docstrings(tree: ast.AST) -> set[int]:
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Module | ast.ClassDef | ast.FunctionDef | ast.AsyncFunctionDef) \
+                and node.body and isinstance(node.body[0], ast.Expr) \
+                and isinstance(node.body[0].value, ast.Constant):
+            out.add(id(node.body[0].value))
+    return out
+
+
+def spelled_names(path: Path, names: dict[str, str]) -> list[tuple[int, str]]:
+    """``(line, name)`` of every string literal (not a docstring) of ``path`` that contains one
+    of ``names`` as a word."""
+    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    docs = _docstrings(tree)
+    return [(node.lineno, word) for node in ast.walk(tree)
+            if isinstance(node, ast.Constant) and isinstance(node.value, str)
+            and id(node) not in docs
+            for word in sorted(set(_SEPARATORS.split(node.value)) & set(names))]
+
+
+def _first_party_python() -> list[Path]:
+    files = [p for d in (*LAYERS, *OTHER_FIRST_PARTY) for p in sorted((ROOT / d).rglob("*.py"))]
+    return [*files, ROOT / "setup.py"]
+
+
+def test_topic_and_node_names_are_spelled_only_in_the_interfaces_module() -> None:
+    # Given every first-party Python file but msg_bridge/interfaces.py, then none spells a topic
+    # or node name of the interfaces; the controller's name is the core's, re-exported.
+    from msg_bridge import interfaces as ifc
+    from quadnn_core.control import settings
+
+    names = interface_names()
+    files = [p for p in _first_party_python() if p != INTERFACES]
+    assert LAUNCH in files and ROOT / "test" / "ros_helpers_controller.py" in files
+    bad = [f"{p.relative_to(ROOT)}:{line}: spells the {names[word]} ({word!r}) instead of "
+           "importing it from msg_bridge.interfaces"
+           for p in files for line, word in spelled_names(p, names)
+           if names[word] != DECLARED_ELSEWHERE.get(p)]
+    assert not bad, "\n".join(bad)
+    assert ifc.CONTROLLER_NODE is settings.NODE_NAME
+    # ... while the interfaces module spells every other one (it is where they live)
+    here = {word for _line, word in spelled_names(INTERFACES, names)}
+    assert {t.name for t in ifc.TOPICS} | {ifc.SIM_NODE, ifc.RECORDER_NODE,
+                                           ifc.REPLAY_NODE} <= here
+
+
+def test_the_name_check_catches_a_spelled_name_but_not_a_docstring(tmp_path: Path) -> None:
+    # Given a module that mentions a topic in its docstring and spells names in a message, a
+    # -p argument and a constant, then those three literals are reported, the docstring not.
+    from msg_bridge import interfaces as ifc
+
+    probe = tmp_path / "probe.py"
+    probe.write_text(f'"""Reads {ifc.POSE.name}."""\n'
+                     f'MSG = "no pose on {ifc.POSE.name} yet"\n'
+                     f'ARG = "wait_for_publishers:=[\'{ifc.WRENCH.name}\']"\n'
+                     f'NODE = "{ifc.SIM_NODE}"\n')
+    found = spelled_names(probe, interface_names())
+    assert sorted(found) == [(2, ifc.POSE.name), (3, ifc.WRENCH.name), (4, ifc.SIM_NODE)]
+
+
+def test_the_launch_file_takes_its_names_from_the_interfaces_module() -> None:
+    # Given the launch file, then it imports the node names and the controller's outputs from
+    # msg_bridge.interfaces (and, by the test above, spells none of them).
+    imported = {mod for _line, mod in _imports(LAUNCH)}
+    for name in ("CONTROLLER_NODE", "SIM_NODE", "RECORDER_NODE", "CONTROLLER_OUTPUTS"):
+        assert f"msg_bridge.interfaces.{name}" in imported, name

@@ -6,11 +6,11 @@ from pathlib import Path
 
 import pytest
 
+from msg_bridge.interfaces import CONTROLLER_NODE
 from quadnn_core.config import ConfigError
 from quadnn_core.controllers.registry import CONTROLLERS, make_controller
 from quadnn_tools.cli import main
 from quadnn_tools.params_files import (
-    CONTROLLER_NODE,
     load_params_file,
     load_scenario,
     params_dir,
@@ -44,16 +44,16 @@ def write(tmp_path: Path, text: str) -> Path:
 @pytest.mark.parametrize(
     ("body", "fragment"),
     [
-        ("quadnn_controller:\n  ros__parameters:\n    model:\n      mass: 1\n",
+        (f"{CONTROLLER_NODE}:\n  ros__parameters:\n    model:\n      mass: 1\n",
          "model.mass': expected a double, got the integer 1 (write 1.0)"),
-        ("quadnn_controller:\n  ros__parameters:\n    gains:\n      betta: 0.5\n",
+        (f"{CONTROLLER_NODE}:\n  ros__parameters:\n    gains:\n      betta: 0.5\n",
          "gains.betta': unknown parameter"),
-        ("quadnn_controller:\n  ros__parameters:\n    gains:\n      beta: 3.0\n",
+        (f"{CONTROLLER_NODE}:\n  ros__parameters:\n    gains:\n      beta: 3.0\n",
          "beta^2 < lambda_min(K_p)"),
-        ("quadnn_controller:\n  ros__parameters:\n    model:\n      mass: 2.0e9\n",
+        (f"{CONTROLLER_NODE}:\n  ros__parameters:\n    model:\n      mass: 2.0e9\n",
          ""),  # a valid double: 2.0e9 has no sign, so YAML 1.1 reads a string
-        ("quadnn_controller: [1, 2\n", "invalid YAML"),
-        ("other_node:\n  ros__parameters: {}\n", "no parameters for node 'quadnn_controller'"),
+        (f"{CONTROLLER_NODE}: [1, 2\n", "invalid YAML"),
+        ("other_node:\n  ros__parameters: {}\n", f"no parameters for node '{CONTROLLER_NODE}'"),
     ],
 )
 def test_bad_controller_file_is_refused_with_file_and_key(tmp_path: Path, body: str,
@@ -61,7 +61,7 @@ def test_bad_controller_file_is_refused_with_file_and_key(tmp_path: Path, body: 
     f = write(tmp_path, body)
     with pytest.raises(ConfigError) as err:
         make_controller("nn", load_params_file(f, CONTROLLER_NODE), source=str(f))
-    assert str(f) in str(err.value) or "quadnn_controller" in str(err.value)
+    assert str(f) in str(err.value) or CONTROLLER_NODE in str(err.value)
     assert fragment in str(err.value)
     if "2.0e9" in body:
         assert "write 1.0e+9" in str(err.value)

@@ -31,6 +31,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from msg_bridge.interfaces import CONTROLLER_NODE
 from quadnn_core.config import ConfigError
 from quadnn_core.controllers.base import Controller
 from quadnn_core.controllers.registry import CONTROLLERS, make_controller
@@ -76,7 +77,7 @@ def unit_quat() -> st.SearchStrategy[np.ndarray]:
 @cache
 def controller(kind: str) -> Controller:
     """One law per kind on the shipped gains (reset before each use)."""
-    block = load_params_file(params_dir() / "controller.yaml", "quadnn_controller")
+    block = load_params_file(params_dir() / "controller.yaml", CONTROLLER_NODE)
     return make_controller(kind, block, source="controller.yaml")
 
 

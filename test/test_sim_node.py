@@ -25,6 +25,8 @@ from typing import Any
 
 import pytest
 
+from msg_bridge import interfaces as ifc
+
 pytestmark = pytest.mark.ros
 
 REPO = Path(__file__).resolve().parents[1]
@@ -139,7 +141,8 @@ def responder_main(out: str, law: str = "hover") -> int:
     from geometry_msgs.msg import PoseStamped, WrenchStamped
     from rclpy.executors import ExternalShutdownException
     from rclpy.parameter import Parameter
-    from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+
+    from quadnn_ros.qos import profile
 
     signal.signal(signal.SIGINT, signal.default_int_handler)
     rclpy.init()
@@ -156,9 +159,8 @@ def responder_main(out: str, law: str = "hover") -> int:
         poses.append(sec(m.header.stamp))
         last[0] = m
 
-    sub = node.create_subscription(PoseStamped, "/mocap/pose", on_pose, qos_profile_sensor_data)
-    pub = node.create_publisher(WrenchStamped, "/cmd/wrench",
-                                QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
+    sub = node.create_subscription(PoseStamped, ifc.POSE.name, on_pose, profile(ifc.POSE))
+    pub = node.create_publisher(WrenchStamped, ifc.WRENCH.name, profile(ifc.WRENCH))
 
     def tick() -> None:
         with sub.handle:
@@ -279,7 +281,7 @@ def test_sim_fails_loudly_when_the_controller_never_answers(tmp_path: Path) -> N
         start_sim(procs, 2.0, "startup.pose_subscribers:=0", "startup.clock_subscribers:=0",
                   "startup.first_command_timeout:=0.2", "startup.max_unanswered_ticks:=3")
         assert procs.wait("sim", 30.0) == 1
-    assert "no command on /cmd/wrench for the first 4 ticks" in procs.log("sim")
+    assert f"no command on {ifc.WRENCH.name} for the first 4 ticks" in procs.log("sim")
 
 
 def silent_main() -> int:
@@ -290,7 +292,7 @@ def silent_main() -> int:
     signal.signal(signal.SIGINT, signal.default_int_handler)
     rclpy.init()
     node = rclpy.create_node("silent_controller")
-    node.create_publisher(WrenchStamped, "/cmd/wrench", 1)
+    node.create_publisher(WrenchStamped, ifc.WRENCH.name, 1)
     try:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
@@ -308,7 +310,7 @@ def record_a_flight(tmp: Path, duration: float,
     with processes(tmp) as procs:
         # Gate on the command topic, as the closed-loop runner does: the recorder subscribes to
         # the sim's topics (which the sim waits for) only once the commands are matched too.
-        start_recorder(procs, bag, "wait_for_publishers:=['/cmd/wrench']",
+        start_recorder(procs, bag, f"wait_for_publishers:=['{ifc.WRENCH.name}']",
                        f"compression:={compression}")
         got = start_responder(procs)
         start_sim(procs, duration, recorder=True)
@@ -325,8 +327,8 @@ def expected_counts(duration: float, commands: int, republished: int) -> dict[st
     # resent while waiting for a late command
     instants = {round(k / 100.0, 9) for k in range(frames)}
     instants |= {round(k / RATE, 9) for k in range(ticks)} | {duration}
-    return {"/mocap/pose": frames, "/sim/ground_truth": ticks, "/sim/disturbance": ticks,
-            "/cmd/wrench": commands, "/clock": len(instants) + republished}
+    return {ifc.POSE.name: frames, ifc.GROUND_TRUTH.name: ticks, ifc.DISTURBANCE.name: ticks,
+            ifc.WRENCH.name: commands, ifc.CLOCK.name: len(instants) + republished}
 
 
 @pytest.mark.parametrize("compression", ["zstd", "lz4"])
@@ -405,6 +407,28 @@ def test_all_topics_records_a_topic_that_shows_up_later(tmp_path: Path) -> None:
     assert [b.decode(m).data for m in b.messages(["/chatter"])][:2] == ["hello 0", "hello 1"]
 
 
+@pytest.mark.parametrize(
+    ("override", "named"),
+    [
+        ("compression:=gzip", "compression"),
+        ("flush_period:=1", "flush_period"),  # an int for a double
+        ("queue_depth:=0", "queue_depth"),
+        ("topic:=['/x']", "topic"),  # unknown (rclpy would ignore it)
+    ],
+)
+def test_recorder_refuses_bad_parameters_with_one_line_naming_them(
+        tmp_path: Path, override: str, named: str) -> None:
+    bag = tmp_path / "never.mcap"
+    cmd = node_cmd("recorder", "-p", f"output:={bag}", "-p", override)
+    env = ros_env(random.SystemRandom().randint(100, 200))
+    r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=30)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    assert f"'{named}'" in lines[0] and ifc.RECORDER_NODE in lines[0]
+    assert not bag.exists()
+
+
 def test_schema_text_is_rosbag2s_msg_concatenation() -> None:
     from msg_bridge.encoding import full_definition, msg_text
 
@@ -472,8 +496,8 @@ def test_sigkilled_recorder_leaves_its_complete_chunks_readable(tmp_path: Path) 
     size = bag.stat().st_size
     print(f"\nSIGKILLed recorder: {size} bytes on disk, {sum(messages.values())} messages "
           f"readable ({dict(messages)}); reading stopped at the tail with {error or 'no error'}")
-    assert messages["/mocap/pose"] > 0 and messages["/sim/ground_truth"] > 0
-    assert messages["/clock"] > 0
+    assert messages[ifc.POSE.name] > 0 and messages[ifc.GROUND_TRUTH.name] > 0
+    assert messages[ifc.CLOCK.name] > 0
 
     # every complete chunk on disk is readable: count the messages chunk by chunk up to the
     # first incomplete record, and compare with what the bag tools keep and recover

@@ -11,9 +11,9 @@ Layout of the parameters (see the node's docstring for their meaning):
 - the controller block of ``params/controller.yaml``: :class:`NNControllerConfig` at ``""``,
   :class:`IAConfig` at ``ia.``, the geometric NN's sections at ``gnn.`` (it shares
   ``model.*``);
-- :class:`NodeConfig` at ``""``, :class:`TopicNames` at ``topics.`` (read-only),
-  :class:`EstimatorParams` at ``estimator.``, :class:`FailsafeParams` at ``failsafe.``,
-  :class:`OutputLimits` at ``limits.``;
+- :class:`NodeConfig` at ``""``, :class:`EstimatorParams` at ``estimator.``,
+  :class:`FailsafeParams` at ``failsafe.``, :class:`OutputLimits` at ``limits.`` (the node's
+  ``topics.*`` are an interface, not a setting: ``msg_bridge.interfaces.TopicNames``);
 - the reference: ``reference.type`` and, flat under ``reference.``, the union of every
   trajectory's fields (:func:`reference_specs`).
 """
@@ -52,7 +52,6 @@ ESTIMATOR_PREFIX = "estimator."
 FAILSAFE_PREFIX = "failsafe."
 LIMITS_PREFIX = "limits."
 REFERENCE_PREFIX = "reference."
-TOPICS_PREFIX = "topics."
 
 
 @dataclass(frozen=True)
@@ -81,22 +80,6 @@ class NodeConfig:
 
 
 @dataclass(frozen=True)
-class TopicNames:
-    """Topic names (read-only: fixed at start-up)."""
-
-    pose: str = param("/mocap/pose", doc="geometry_msgs/PoseStamped in (sensor-data QoS)")
-    wrench: str = param("/cmd/wrench", doc="geometry_msgs/WrenchStamped out (FLU, reliable)")
-    reference: str = param("/quadnn/reference", doc="geometry_msgs/PoseStamped out (ENU)")
-    disturbance: str = param("/quadnn/disturbance_estimate",
-                             doc="geometry_msgs/Vector3Stamped out: d_hat, world ENU, m/s^2")
-    status: str = param("/quadnn/status", doc="diagnostic_msgs/DiagnosticArray out, 2 Hz")
-    tick: str = param("/quadnn/tick",
-                      doc="sensor_msgs/TimeReference out at every command: header.stamp = the "
-                          "command's stamp, time_ref = stamp of the newest pose it used (for "
-                          "quadnn replay --check)")
-
-
-@dataclass(frozen=True)
 class ReferenceSelect:
     """Which trajectory ``reference.*`` configures."""
 
@@ -108,7 +91,6 @@ class Settings:
     """One validated, complete configuration of the node (built by :func:`build_settings`)."""
 
     node: NodeConfig
-    topics: TopicNames
     estimator: EstimatorParams
     failsafe: FailsafeParams
     limits: OutputLimits
@@ -193,7 +175,7 @@ def all_specs() -> dict[str, ParamSpec]:
     """Every parameter the node declares: full name -> spec (for defaults and types)."""
     out: dict[str, ParamSpec] = {}
     groups: list[tuple[str, type]] = [
-        *block_classes(), ("", NodeConfig), (TOPICS_PREFIX, TopicNames),
+        *block_classes(), ("", NodeConfig),
         (ESTIMATOR_PREFIX, EstimatorParams), (FAILSAFE_PREFIX, FailsafeParams),
         (LIMITS_PREFIX, OutputLimits), (REFERENCE_PREFIX, ReferenceSelect)]
     for prefix, cls in groups:
@@ -248,7 +230,6 @@ def build_settings(value: Callable[[str], Any]) -> Settings:
         return plain(value(name))
 
     node = _read(NodeConfig, "", get)
-    topics = _prefixed(TOPICS_PREFIX, lambda: _read(TopicNames, TOPICS_PREFIX, get))
     est = _prefixed(ESTIMATOR_PREFIX, lambda: _read(EstimatorParams, ESTIMATOR_PREFIX, get))
     fs = resolve_failsafe(node.stale_timeout, _prefixed(
         FAILSAFE_PREFIX, lambda: _read(FailsafeParams, FAILSAFE_PREFIX, get)))
@@ -261,7 +242,7 @@ def build_settings(value: Callable[[str], Any]) -> Settings:
                      lambda: _read(ReferenceSelect, REFERENCE_PREFIX, get)).type
     fields = {s.key: get(f"{REFERENCE_PREFIX}{s.key}") for s in specs(TRAJECTORIES[kind])}
     traj = _prefixed(REFERENCE_PREFIX, lambda: make_trajectory(kind, fields))
-    return Settings(node, topics, est, fs, limits, block, traj)
+    return Settings(node, est, fs, limits, block, traj)
 
 
 def settings_from_values(values: Mapping[str, Any], *, source: str = NODE_NAME) -> Settings:
@@ -287,7 +268,6 @@ __all__ = [
     "NodeConfig",
     "ReferenceSelect",
     "Settings",
-    "TopicNames",
     "all_specs",
     "build_settings",
     "resolve_failsafe",

@@ -23,7 +23,8 @@ stderr and exit code 2):
 - :class:`NodeConfig` (``controller``, ``control_rate``, ``mocap_is_ned``, ``max_stamp_offset``,
   ``trigger``, ``pose_wait``; ``stale_timeout`` is a deprecated alias of
   ``failsafe.stale_timeout``, see below),
-  :class:`TopicNames` at ``topics.`` (read-only), :class:`EstimatorParams` at ``estimator.``,
+  :class:`~msg_bridge.interfaces.TopicNames` at ``topics.`` (read-only; the topics' types and
+  QoS are those of :mod:`msg_bridge.interfaces`), :class:`EstimatorParams` at ``estimator.``,
   :class:`~quadnn_core.failsafe.FailsafeParams` at ``failsafe.`` (``disarm_timeout`` must exceed
   ``stale_timeout``) and :class:`~quadnn_core.guards.OutputLimits` at ``limits.``
   (``thrust_max``, ``torque_max``);
@@ -117,10 +118,20 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import TimeReference
 from std_srvs.srv import SetBool, Trigger
 
+from msg_bridge.interfaces import (
+    CONTROLLER_NODE,
+    DISTURBANCE_ESTIMATE,
+    POSE,
+    REFERENCE,
+    STATUS,
+    TICK,
+    TOPICS_PREFIX,
+    WRENCH,
+    TopicNames,
+)
 from msg_bridge.messages import (
     pose_from_msg,
     reference_to_msg,
@@ -135,11 +146,9 @@ from quadnn_core.control.settings import (
     NODE_NAME,
     REFERENCE_PREFIX,
     STALE_DEFAULT,
-    TOPICS_PREFIX,
     NodeConfig,
     ReferenceSelect,
     Settings,
-    TopicNames,
     block_classes,
     block_names,
     build_settings,
@@ -154,7 +163,8 @@ from quadnn_core.controllers.gnn_config import GNNControllerConfig
 from quadnn_core.estimation import REASONS, RESET_REASONS, EstimatorParams
 from quadnn_core.failsafe import FailsafeParams, Mode
 from quadnn_core.guards import OutputLimits
-from quadnn_ros.ros_params import declare_config, descriptor, unknown_overrides
+from quadnn_ros.qos import profile
+from quadnn_ros.ros_params import declare_config, descriptor, read_config, unknown_overrides
 from quadnn_tools.params_files import read_yaml
 
 EXIT_BAD_CONFIG = 2
@@ -166,13 +176,7 @@ REJECT_LOG_PERIOD = 3.0
 #: Most samples a statistics window keeps (bounds memory when the clock stands still).
 WINDOW_MAXLEN = 5000
 #: Depth of the pose subscription's keep-last queue (a flood queues at most this many).
-POSE_QUEUE_DEPTH = 10
-WRENCH_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                        reliability=ReliabilityPolicy.RELIABLE)  # docs/design.md section 7
-#: Sensor-data QoS with an explicit bounded queue (best effort: reaches any publisher).
-POSE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=POSE_QUEUE_DEPTH,
-                      reliability=ReliabilityPolicy.BEST_EFFORT,
-                      durability=DurabilityPolicy.VOLATILE)
+POSE_QUEUE_DEPTH = POSE.qos.depth
 
 
 def one_line(text: object) -> str:
@@ -229,13 +233,14 @@ class ControllerNode(Node):
     """``quadnn_controller``; raises :class:`ConfigError` from the constructor on a bad config."""
 
     def __init__(self) -> None:
-        super().__init__(NODE_NAME, automatically_declare_parameters_from_overrides=False)
+        super().__init__(CONTROLLER_NODE, automatically_declare_parameters_from_overrides=False)
         try:
             self._declare_all()
             unknown = unknown_overrides(self)
             if unknown:
                 raise self._unknown_error(unknown[0])
             self._settings = self.load_settings()
+            self._topics = self._read_topics()
         except ConfigError:
             self.destroy_node()
             raise
@@ -256,23 +261,24 @@ class ControllerNode(Node):
             self.get_logger().warning("stale_timeout is deprecated: set failsafe.stale_timeout "
                                       f"(using {s.failsafe.stale_timeout:g} s)")
 
-        t = s.topics
+        t = self._topics
         # No default QoS-event handlers: each is one more waitable in every executor cycle
         # (profiled under a 1 kHz flood, the wait-set work cost more than the estimator), and a
         # best-effort, volatile subscriber is compatible with every publisher anyway.
         quiet_pub = PublisherEventCallbacks(use_default_callbacks=False)
         self._sub = self.create_subscription(
-            PoseStamped, t.pose, self._on_pose, POSE_QOS,
+            PoseStamped, t.pose, self._on_pose, profile(POSE),
             event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
-        self._pub_wrench = self.create_publisher(WrenchStamped, t.wrench, WRENCH_QOS,
+        self._pub_wrench = self.create_publisher(WrenchStamped, t.wrench, profile(WRENCH),
                                                  event_callbacks=quiet_pub)
-        self._pub_ref = self.create_publisher(PoseStamped, t.reference, 10,
+        self._pub_ref = self.create_publisher(PoseStamped, t.reference, profile(REFERENCE),
                                               event_callbacks=quiet_pub)
-        self._pub_dist = self.create_publisher(Vector3Stamped, t.disturbance, 10,
+        self._pub_dist = self.create_publisher(Vector3Stamped, t.disturbance,
+                                               profile(DISTURBANCE_ESTIMATE),
                                                event_callbacks=quiet_pub)
-        self._pub_status = self.create_publisher(DiagnosticArray, t.status, 10,
+        self._pub_status = self.create_publisher(DiagnosticArray, t.status, profile(STATUS),
                                                  event_callbacks=quiet_pub)
-        self._pub_tick = self.create_publisher(TimeReference, t.tick, 10,
+        self._pub_tick = self.create_publisher(TimeReference, t.tick, profile(TICK),
                                                event_callbacks=quiet_pub)
         # source = "<node> config <k>": k accepted live changes so far (replay --check applies
         # the recorded /parameter_events by it)
@@ -319,6 +325,13 @@ class ControllerNode(Node):
         self._block_names = set(block_names())
         self._structural = structural_names()
         self._estimator_names = set(estimator_names())
+
+    def _read_topics(self) -> TopicNames:
+        """The ``topics.*`` parameters (read-only, so read once at start-up)."""
+        try:
+            return read_config(self, TopicNames, TOPICS_PREFIX, source=NODE_NAME)
+        except ConfigError as exc:
+            raise ConfigError(NODE_NAME, f"{TOPICS_PREFIX}{exc.key}", exc.message) from None
 
     def _declare(self, cls: type, prefix: str, *, read_only: bool = False) -> list[str]:
         try:
@@ -653,4 +666,4 @@ def main(args: list[str] | None = None) -> int:
     return 0
 
 
-__all__ = ["ControllerNode", "NodeConfig", "ReferenceSelect", "Settings", "TopicNames", "main"]
+__all__ = ["ControllerNode", "NodeConfig", "ReferenceSelect", "Settings", "main"]

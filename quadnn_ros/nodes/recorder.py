@@ -7,16 +7,21 @@ each after a line of 80 ``=`` and ``MSG: pkg/Name``, in rosbag2's order), messag
 receive time on the node clock (ns), ``publish_time`` the message's ``header.stamp`` (the
 receive time for types without a header). Subscriptions are raw: nothing is deserialised.
 
-Parameters: ``output`` (path), ``topics`` (string array), ``wait_for_publishers`` (topics to
-have matched before the others are subscribed), ``flush_period`` (wall s: a chunk is closed at
-least that often, so a SIGKILL loses at most that much), ``chunk_size`` (bytes),
-``compression`` (``zstd | lz4 | none``), ``queue_depth``, ``all_topics`` (also every other
-topic of the graph, as ``ros2 bag record -a``; the graph is polled every 0.2 s; a type that is
-not installed here is skipped with a warning), ``parameters_of`` (nodes whose parameters are
-stored), ``wait_for_parameters`` (also hold the gate until they are stored) and
-``metadata`` (a YAML mapping stored as the ``quadnn_run`` metadata record). SIGINT/SIGTERM stop
-the recording: the queued messages are drained, then the summary is written and the file
-closed; a second signal skips the drain.
+Parameters (:class:`RecorderConfig`, all read-only; a wrong type, an out-of-range value or an
+unknown name stops the node with one line and exit code 2): ``output`` (path), ``topics``
+(string array), ``wait_for_publishers`` (topics to have matched before the others are
+subscribed), ``flush_period`` (wall s: a chunk is closed at least that often, so a SIGKILL
+loses at most that much), ``chunk_size`` (bytes), ``compression`` (``zstd | lz4 | none``),
+``queue_depth``, ``all_topics`` (also every other topic of the graph, as ``ros2 bag record
+-a``; the graph is polled every 0.2 s; a type that is not installed here is skipped with a
+warning), ``parameters_of`` (nodes whose parameters are stored), ``wait_for_parameters`` (also
+hold the gate until they are stored) and ``metadata`` (a YAML mapping stored as the
+``quadnn_run`` metadata record). SIGINT/SIGTERM stop the recording: the queued messages are
+drained, then the summary is written and the file closed; a second signal skips the drain.
+
+QoS: each topic is subscribed with ``queue_depth`` and the reliability its publishers offer;
+before any shows up, with the reliability :mod:`msg_bridge.interfaces` declares for a quadnn
+topic, best effort (which matches any publisher) for any other.
 
 Parameters in the bag. For each node of ``parameters_of`` (default ``/quadnn_controller``) the
 recorder lists and reads every parameter through the node's standard parameter services as soon
@@ -33,19 +38,20 @@ import json
 import signal
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
 from typing import Any
 
 import rclpy
 import yaml
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import parameter_value_to_python
 from rclpy.parameter_client import AsyncParameterClient
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
 from msg_bridge.bag import message_class
@@ -57,28 +63,68 @@ from msg_bridge.encoding import (
     header_stamp_ns,
     share_dirs,
 )
+from msg_bridge.interfaces import (
+    BEST_EFFORT,
+    CONTROLLER_NODE,
+    RECORDER_NODE,
+    RELIABLE,
+    TOPICS,
+    QoS,
+    by_name,
+    fully_qualified,
+)
+from quadnn_core.config import ConfigError, param, specs
 from quadnn_core.control.settings import plain
+from quadnn_ros.qos import profile
+from quadnn_ros.ros_params import declare_config, read_config, unknown_overrides
 
-NODE_NAME = "quadnn_recorder"
+NODE_NAME = RECORDER_NODE
 
 #: Topic -> type of every quadnn topic (the default ``topics``); other topics take their type
 #: from the graph once a publisher shows up.
-QUADNN_TOPICS: dict[str, str] = {
-    "/mocap/pose": "geometry_msgs/msg/PoseStamped",
-    "/cmd/wrench": "geometry_msgs/msg/WrenchStamped",
-    "/quadnn/reference": "geometry_msgs/msg/PoseStamped",
-    "/quadnn/disturbance_estimate": "geometry_msgs/msg/Vector3Stamped",
-    "/quadnn/status": "diagnostic_msgs/msg/DiagnosticArray",
-    "/quadnn/tick": "sensor_msgs/msg/TimeReference",
-    "/sim/ground_truth": "nav_msgs/msg/Odometry",
-    "/sim/disturbance": "geometry_msgs/msg/Vector3Stamped",
-    "/clock": "rosgraph_msgs/msg/Clock",
-    "/parameter_events": "rcl_interfaces/msg/ParameterEvent",
-}
-#: Topics whose publishers are known to be reliable (docs/design.md section 7 and the sim node):
-#: recorded reliably. Everything else is subscribed best-effort, which matches any publisher.
-RELIABLE_TOPICS = frozenset({"/cmd/wrench", "/sim/ground_truth", "/sim/disturbance", "/clock",
-                             "/parameter_events", "/quadnn/tick"})
+QUADNN_TOPICS: dict[str, str] = {t.name: t.type for t in TOPICS}
+
+
+@dataclass(frozen=True)
+class RecorderConfig:
+    """The recorder's parameters (read-only: fixed at start-up)."""
+
+    output: str = param("flight.mcap", doc="MCAP file to write (its folder is created)")
+    topics: tuple[str, ...] = param(tuple(QUADNN_TOPICS),
+                                    doc="topics to record (default: every quadnn topic)")
+    flush_period: float = param(1.0, unit="s, wall", lo=0.0,
+                                doc="close the open chunk at least this often; 0 = only when "
+                                    "full")
+    chunk_size: int = param(1 << 20, unit="bytes",
+                            doc="uncompressed bytes after which a chunk is closed")
+    queue_depth: int = param(10000, lo=1,
+                             doc="keep-last depth of each subscription (the backlog a slow disk "
+                                 "may build)")
+    # [""], not []: rclpy cannot tell the type of an empty list
+    wait_for_publishers: tuple[str, ...] = param(
+        ("",), doc="subscribe to these topics first and to the others only once each of them "
+                   "has a matched publisher, so that a peer waiting for this recorder's "
+                   "subscriptions knows these are being recorded too ('' entries are ignored)")
+    compression: str = param("zstd", choices=tuple(COMPRESSIONS), doc="chunk compression")
+    parameters_of: tuple[str, ...] = param(
+        (fully_qualified(CONTROLLER_NODE),),
+        doc="nodes whose parameters are stored in the bag's metadata (ros_parameters:<node>; "
+            "'' entries are ignored)")
+    wait_for_parameters: bool = param(
+        False, doc="with wait_for_publishers: open the gate only once the parameters of every "
+                   "parameters_of node are stored")
+    metadata: str = param("", doc="YAML mapping stored as the quadnn_run metadata record")
+    all_topics: bool = param(
+        False, doc="also record every other topic that shows up in the graph (like ros2 bag "
+                   "record -a), subscribed once the gate is open")
+
+    def __post_init__(self) -> None:
+        if not self.topics and not self.all_topics:
+            raise ConfigError("", "topics", "empty list (and all_topics is false)")
+        missing = sorted({t for t in self.wait_for_publishers if t} - set(self.topics))
+        if missing:
+            raise ConfigError("", "wait_for_publishers", f"{missing[0]} is not in 'topics'")
+
 
 def has_header(cls: Any) -> bool:
     """Whether the first field of the message is a ``std_msgs/Header``."""
@@ -118,93 +164,58 @@ def run_metadata(text: str) -> dict[str, str]:
             for k, v in doc.items()}
 
 
+def read_parameters(node: Node) -> RecorderConfig:
+    """Declare :class:`RecorderConfig` on ``node`` (read-only) and read it back; a params-file
+    or ``-p`` name it does not declare is refused (rclpy would ignore it). Raises
+    :class:`ConfigError` naming the parameter."""
+    try:
+        declare_config(node, RecorderConfig, read_only=True)
+    except ParameterException as exc:  # rclpy refused an override's type or range
+        name = next((s.key for s in specs(RecorderConfig) if not node.has_parameter(s.key)),
+                    "<parameters>")  # the first one not declared is the one refused
+        raise ConfigError(NODE_NAME, name, " ".join(str(exc).split())) from None
+    unknown = unknown_overrides(node)
+    if unknown:
+        raise ConfigError(NODE_NAME, unknown[0], "unknown parameter")
+    return read_config(node, RecorderConfig, source=NODE_NAME)
+
+
 # -- the node ----------------------------------------------------------------------------------
 
 class Recorder:
     """Raw subscriptions -> a rosbag2-style MCAP (:class:`msg_bridge.encoding.BagWriter`)."""
 
     def __init__(self, node: Node) -> None:
-        self.node = node
-        n = node
-        n.declare_parameter("output", "flight.mcap", ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING, read_only=True,
-            description="MCAP file to write (its folder is created)"))
-        n.declare_parameter("topics", list(QUADNN_TOPICS), ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True,
-            description="topics to record (default: every quadnn topic)"))
-        n.declare_parameter("flush_period", 1.0, ParameterDescriptor(
-            type=ParameterType.PARAMETER_DOUBLE, read_only=True,
-            description="close the open chunk at least this often [s, wall]; 0 = only when "
-                        "full"))
-        n.declare_parameter("chunk_size", 1 << 20, ParameterDescriptor(
-            type=ParameterType.PARAMETER_INTEGER, read_only=True,
-            description="uncompressed bytes after which a chunk is closed"))
-        n.declare_parameter("queue_depth", 10000, ParameterDescriptor(
-            type=ParameterType.PARAMETER_INTEGER, read_only=True,
-            description="keep-last depth of each subscription (the backlog a slow disk may "
-                        "build)"))
-        n.declare_parameter("wait_for_publishers", [""], ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True,
-            description="subscribe to these topics first and to the others only once each of "
-                        "them has a matched publisher, so that a peer waiting for this "
-                        "recorder's subscriptions knows these are being recorded too"))
-        n.declare_parameter("compression", "zstd", ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING, read_only=True,
-            description="chunk compression: zstd | lz4 | none"))
-        n.declare_parameter("parameters_of", ["/quadnn_controller"], ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True,
-            description="nodes whose parameters are stored in the bag's metadata "
-                        "(ros_parameters:<node>)"))
-        n.declare_parameter("wait_for_parameters", False, ParameterDescriptor(
-            type=ParameterType.PARAMETER_BOOL, read_only=True,
-            description="with wait_for_publishers: open the gate only once the parameters "
-                        "of every parameters_of node are stored"))
-        n.declare_parameter("metadata", "", ParameterDescriptor(
-            type=ParameterType.PARAMETER_STRING, read_only=True,
-            description="YAML mapping stored as the quadnn_run metadata record"))
-        n.declare_parameter("all_topics", False, ParameterDescriptor(
-            type=ParameterType.PARAMETER_BOOL, read_only=True,
-            description="also record every other topic that shows up in the graph (like "
-                        "ros2 bag record -a), subscribed once the gate is open"))
-        self.output = Path(n.get_parameter("output").value)
-        self.topics = list(n.get_parameter("topics").value)
-        self.flush_period = float(n.get_parameter("flush_period").value)
-        self.depth = int(n.get_parameter("queue_depth").value)
-        self.all_topics = bool(n.get_parameter("all_topics").value)
-        if not self.topics and not self.all_topics:
-            raise ValueError("parameter 'topics': empty list (and all_topics is false)")
-        if self.flush_period < 0.0:
-            raise ValueError(f"parameter 'flush_period': {self.flush_period} < 0")
-        if self.depth < 1:
-            raise ValueError(f"parameter 'queue_depth': {self.depth} < 1")
-        compression = str(n.get_parameter("compression").value)
-        if compression not in COMPRESSIONS:
-            raise ValueError(f"parameter 'compression': {compression!r} is not one of "
-                             f"{', '.join(COMPRESSIONS)}")
-        run_meta = run_metadata(str(n.get_parameter("metadata").value))
+        """Declare and read the parameters (:func:`read_parameters`), open the file and
+        subscribe. Raises :class:`ConfigError` (parameters), ``ValueError`` (``metadata``)
+        and ``OSError`` (the output file)."""
+        self.node = n = node
+        cfg = self.config = read_parameters(n)
+        self.output = Path(cfg.output)
+        self.topics = list(cfg.topics)
+        self.flush_period = cfg.flush_period
+        self.depth = cfg.queue_depth
+        self.all_topics = cfg.all_topics
+        run_meta = run_metadata(cfg.metadata)
         self.output.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.output, "wb")  # closed in close()
-        self.writer = BagWriter(self._file, compression=compression,
-                                chunk_size=int(n.get_parameter("chunk_size").value),
+        self.writer = BagWriter(self._file, compression=cfg.compression,
+                                chunk_size=cfg.chunk_size,
                                 library=f"{NODE_NAME} (python mcap)", shares=share_dirs())
         if run_meta:
             self.writer.add_metadata(RUN_RECORD, run_meta)
         self._param_clients = {
-            name: AsyncParameterClient(n, name)
-            for name in (str(x) for x in n.get_parameter("parameters_of").value) if name}
+            name: AsyncParameterClient(n, name) for name in cfg.parameters_of if name}
         # node -> (step "list" | "get", names, in-flight future)
         self._params_pending: dict[str, tuple[str, list[str], Any]] = {}
         self.parameters_stored: set[str] = set()
-        self._wait_params = bool(n.get_parameter("wait_for_parameters").value)
+        self._wait_params = cfg.wait_for_parameters
         self._subs: dict[str, Any] = {}
         self._skipped: set[str] = set()  # all_topics: types not installed here
         self.counts: dict[str, int] = {}
         self.received = 0
         self._closed = False
-        gate = [t for t in n.get_parameter("wait_for_publishers").value if t]
-        missing = sorted(set(gate) - set(self.topics))
-        if missing:
-            raise ValueError(f"parameter 'wait_for_publishers': {missing[0]} is not in 'topics'")
+        gate = [t for t in cfg.wait_for_publishers if t]
         self._gate = gate
         self._allowed = list(gate) if gate else list(self.topics)
         # Wall-clock timers: they must run whether or not /clock is being published.
@@ -215,14 +226,15 @@ class Recorder:
             self._flush_timer = n.create_timer(self.flush_period, self._flush, clock=wall)
 
     def _qos(self, topic: str) -> QoSProfile:
+        """``queue_depth`` and the publishers' reliability, else the declared one."""
         pubs = self.node.get_publishers_info_by_topic(topic)
+        declared = by_name(topic)
         if pubs:
             reliable = all(p.qos_profile.reliability == ReliabilityPolicy.RELIABLE for p in pubs)
-        else:
-            reliable = topic in RELIABLE_TOPICS
-        return QoSProfile(
-            history=HistoryPolicy.KEEP_LAST, depth=self.depth,
-            reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT)
+            return profile(QoS(RELIABLE if reliable else BEST_EFFORT, self.depth))
+        if declared is not None:
+            return profile(declared, depth=self.depth)
+        return profile(QoS(BEST_EFFORT, self.depth))
 
     def _subscribe(self, topic: str, type_name: str) -> None:
         cls = message_class(type_name)
@@ -350,6 +362,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         try:
             rec = Recorder(node)
+        except ConfigError as exc:  # it names the node already
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
         except (ValueError, OSError) as exc:
             print(f"{NODE_NAME}: error: {exc}", file=sys.stderr)
             return 2

@@ -6,7 +6,8 @@ returns: mocap frames on ``/mocap/pose`` (``PoseStamped``, sensor-data QoS, stam
 capture time) at the times they become available, the true state on ``/sim/ground_truth``
 (``nav_msgs/Odometry``) and the true lumped disturbance ``d`` of eq. (8) w.r.t. the
 ``nominal.*`` model on ``/sim/disturbance`` (``Vector3Stamped``, ENU) at the control ticks, and
-``rosgraph_msgs/Clock`` on ``/clock``. It holds the latest ``/cmd/wrench``.
+``rosgraph_msgs/Clock`` on ``/clock``. It holds the latest ``/cmd/wrench``. Names, types and QoS
+are those of :mod:`msg_bridge.interfaces`.
 
 Modes (``mode``):
 
@@ -52,9 +53,9 @@ from geometry_msgs.msg import PoseStamped, Vector3Stamped, WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.qos import QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
 
+from msg_bridge.interfaces import CLOCK, DISTURBANCE, GROUND_TRUTH, POSE, SIM_NODE, WRENCH
 from msg_bridge.messages import (
     odometry_to_msg,
     pose_to_msg,
@@ -69,9 +70,10 @@ from quadnn_core.sensing import MocapSensor
 from quadnn_core.sim import SimConfig, lumped_disturbance
 from quadnn_core.sim.session import TIME_TOL, VehicleSession
 from quadnn_core.types import Command
+from quadnn_ros.qos import profile
 from quadnn_ros.ros_params import declare_config, read_config, unknown_overrides
 
-NODE_NAME = "quadnn_sim"
+NODE_NAME = SIM_NODE
 #: A command answers tick ``t_k`` when its stamp is at least ``t_k - STAMP_TOL`` (s): stamps
 #: are whole nanoseconds and an rclpy timer's period is ``1 / rate`` truncated to a nanosecond.
 STAMP_TOL = 1e-6
@@ -83,10 +85,10 @@ EXIT_OK, EXIT_PROTOCOL, EXIT_CONFIG, EXIT_NONFINITE, EXIT_INTERRUPTED = 0, 1, 2,
 class SimTopics:
     """Topic and frame names of the sim node."""
 
-    pose: str = param("/mocap/pose", doc="PoseStamped out: mocap frames (sensor-data QoS)")
-    command: str = param("/cmd/wrench", doc="WrenchStamped in: the controller's command (FLU)")
-    ground_truth: str = param("/sim/ground_truth", doc="nav_msgs/Odometry out: true state")
-    disturbance: str = param("/sim/disturbance",
+    pose: str = param(POSE.name, doc="PoseStamped out: mocap frames (sensor-data QoS)")
+    command: str = param(WRENCH.name, doc="WrenchStamped in: the controller's command (FLU)")
+    ground_truth: str = param(GROUND_TRUTH.name, doc="nav_msgs/Odometry out: true state")
+    disturbance: str = param(DISTURBANCE.name,
                              doc="Vector3Stamped out: true lumped disturbance d (ENU)")
     world_frame: str = param("world", doc="frame_id of poses (ENU world)")
     body_frame: str = param("base_link", doc="child_frame_id of the ground truth (FLU body)")
@@ -98,9 +100,10 @@ class StartupParams:
 
     timeout: float = param(30.0, unit="s", lo=0.0, lo_open=True,
                            doc="wall time allowed for the endpoints below to match")
-    pose_subscribers: int = param(1, lo=0, doc="matched /mocap/pose subscriptions to wait for")
-    clock_subscribers: int = param(1, lo=0, doc="matched /clock subscriptions to wait for")
-    command_publishers: int = param(1, lo=0, doc="matched /cmd/wrench publishers to wait for")
+    pose_subscribers: int = param(1, lo=0, doc=f"matched {POSE.name} subscriptions to wait for")
+    clock_subscribers: int = param(1, lo=0, doc=f"matched {CLOCK.name} subscriptions to wait for")
+    command_publishers: int = param(1, lo=0,
+                                    doc=f"matched {WRENCH.name} publishers to wait for")
     truth_subscribers: int = param(
         0, lo=0, doc="matched subscriptions to wait for on each of ground_truth and disturbance "
                      "(a recorder)")
@@ -130,8 +133,9 @@ class SimNodeConfig:
         doc="lockstep: wall time to wait for the command of a tick before failing")
     clock_republish: float = param(
         0.25, unit="s", lo=0.0, lo_open=True,
-        doc="lockstep: resend /clock = t_k at this wall period while waiting (a best-effort "
-            "clock subscription may drop a sample; the same time again is not a jump)")
+        doc=f"lockstep: resend {CLOCK.name} = t_k at this wall period while waiting (a "
+            "best-effort clock subscription may drop a sample; the same time again is not a "
+            "jump)")
     frame_margin: float = param(
         0.002, unit="s", lo=0.0,
         doc="lockstep: wall time between the last frame of a tick and its /clock. rclpy's "
@@ -208,15 +212,13 @@ class SimNode:
         # Before the controller's first tick (t_1) the vehicle is handed over in hover.
         self.session.set_command(Command(self.setup.airframe.hover_thrust, np.zeros(3)))
         self.ctrl_period = 1.0 / sim.control_rate
-        reliable = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
         t = cfg.topics
-        self.pub_pose = n.create_publisher(PoseStamped, t.pose, qos_profile_sensor_data)
-        self.pub_truth = n.create_publisher(Odometry, t.ground_truth, reliable)
-        self.pub_dist = n.create_publisher(Vector3Stamped, t.disturbance, reliable)
-        self.pub_clock = n.create_publisher(Clock, "/clock", reliable)
-        self.sub_cmd = n.create_subscription(
-            WrenchStamped, t.command, self._on_command,
-            QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+        self.pub_pose = n.create_publisher(PoseStamped, t.pose, profile(POSE))
+        self.pub_truth = n.create_publisher(Odometry, t.ground_truth, profile(GROUND_TRUTH))
+        self.pub_dist = n.create_publisher(Vector3Stamped, t.disturbance, profile(DISTURBANCE))
+        self.pub_clock = n.create_publisher(Clock, CLOCK.name, profile(CLOCK))
+        self.sub_cmd = n.create_subscription(WrenchStamped, t.command, self._on_command,
+                                             profile(WRENCH))
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(n)
         self.latest: tuple[float, Command] | None = None
@@ -284,12 +286,14 @@ class SimNode:
     def wait_for_peers(self) -> None:
         """Spin until every endpoint in ``startup.*`` has its matched count (or time out)."""
         st = self.setup.node.startup
+        tp = self.setup.node.topics
         want = [
-            ("/mocap/pose subscriptions", self.pub_pose.get_subscription_count,
+            (f"{tp.pose} subscriptions", self.pub_pose.get_subscription_count,
              st.pose_subscribers),
-            ("/clock subscriptions", self.pub_clock.get_subscription_count,
+            (f"{CLOCK.name} subscriptions", self.pub_clock.get_subscription_count,
              st.clock_subscribers),
-            ("/cmd/wrench publishers", self.sub_cmd.get_publisher_count, st.command_publishers),
+            (f"{tp.command} publishers", self.sub_cmd.get_publisher_count,
+             st.command_publishers),
             ("ground-truth subscriptions", self.pub_truth.get_subscription_count,
              st.truth_subscribers),
             ("disturbance subscriptions", self.pub_dist.get_subscription_count,
@@ -310,9 +314,10 @@ class SimNode:
             elif now >= settled:
                 break
             self.executor.spin_once(timeout_sec=0.02)
-        clocks = self.node.count_publishers("/clock")
+        clocks = self.node.count_publishers(CLOCK.name)
         if clocks > 1:
-            raise ProtocolError(f"{clocks - 1} other /clock publisher(s) on this ROS domain")
+            raise ProtocolError(f"{clocks - 1} other {CLOCK.name} publisher(s) on this ROS "
+                                "domain")
 
     # -- the loops -----------------------------------------------------------------------------
 

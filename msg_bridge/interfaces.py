@@ -1,0 +1,173 @@
+"""The ROS interfaces of quadnn, declared once: node names, topics, their types and QoS.
+
+Plain data (no rclpy import, so the ROS-free tools and the launch file can read it);
+:mod:`quadnn_ros.qos` turns a :class:`QoS` into an rclpy ``QoSProfile``. docs/design.md
+section 7 describes the same interfaces in prose. Every module that names a topic or a node
+imports it from here (``test/test_layers.py`` checks it).
+
+A topic's :class:`QoS` is the profile its publishers offer; a subscriber uses it too, with a
+deeper queue where it must not drop a burst (the recorder's ``queue_depth``). History is
+always keep-last ``depth``.
+
+The names are absolute (``/mocap/pose``), as the nodes have always used them: a node started
+in a namespace still speaks on the global topics. Making them relative (so that a namespace
+moves a whole vehicle) is a later change: it changes the defaults, the params files and the
+recorded bags' topic names.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from quadnn_core.config import param
+from quadnn_core.control.settings import NODE_NAME
+
+# -- node names --------------------------------------------------------------------------------
+
+#: The controller node. The core names its configuration errors by it and cannot import this
+#: module (it is the lower layer), so the one literal lives in quadnn_core.control.settings.
+CONTROLLER_NODE = NODE_NAME
+SIM_NODE = "quadnn_sim"
+RECORDER_NODE = "quadnn_recorder"
+#: The node ``quadnn replay BAG`` (without ``--check``) publishes the bag from.
+REPLAY_NODE = "quadnn_replay"
+
+
+def fully_qualified(node: str) -> str:
+    """``/name`` of a node in the root namespace (how parameter services and
+    ``/parameter_events`` name it)."""
+    return f"/{node}"
+
+
+# -- QoS ---------------------------------------------------------------------------------------
+
+BEST_EFFORT, RELIABLE = "best_effort", "reliable"
+VOLATILE, TRANSIENT_LOCAL = "volatile", "transient_local"
+
+
+@dataclass(frozen=True)
+class QoS:
+    """A keep-last QoS profile as plain data (the names are rclpy's policy names, lower case)."""
+
+    reliability: str  # BEST_EFFORT | RELIABLE
+    depth: int  # keep-last history depth, messages
+    durability: str = VOLATILE  # VOLATILE | TRANSIENT_LOCAL
+
+    def __post_init__(self) -> None:
+        if self.reliability not in (BEST_EFFORT, RELIABLE):
+            raise ValueError(f"reliability {self.reliability!r}: expected {BEST_EFFORT!r} or "
+                             f"{RELIABLE!r}")
+        if self.durability not in (VOLATILE, TRANSIENT_LOCAL):
+            raise ValueError(f"durability {self.durability!r}: expected {VOLATILE!r} or "
+                             f"{TRANSIENT_LOCAL!r}")
+        if isinstance(self.depth, bool) or not isinstance(self.depth, int) or self.depth < 1:
+            raise ValueError(f"depth {self.depth!r}: expected an integer >= 1")
+
+
+#: Sensor data: best effort (a subscriber of it matches any publisher), a bounded queue.
+SENSOR_DATA = QoS(BEST_EFFORT, 10)
+
+
+@dataclass(frozen=True)
+class Topic:
+    """One topic: its default name, message type (``pkg/msg/Name``) and offered QoS."""
+
+    name: str
+    type: str
+    qos: QoS
+    doc: str
+
+
+# -- topics ------------------------------------------------------------------------------------
+
+POSE = Topic("/mocap/pose", "geometry_msgs/msg/PoseStamped", SENSOR_DATA,
+             "mocap poses, world ENU / body FLU, stamped with the capture time (controller in, "
+             "sim out); keep-last 10 bounds the controller's queue under a flood")
+WRENCH = Topic("/cmd/wrench", "geometry_msgs/msg/WrenchStamped", QoS(RELIABLE, 1),
+               "the controller's command, body FLU: force.z = collective thrust T [N], torque "
+               "[N m] (controller out, sim in); keep-last 1: only the newest command counts")
+REFERENCE = Topic("/quadnn/reference", "geometry_msgs/msg/PoseStamped", QoS(RELIABLE, 10),
+                  "the controller's reference pose, world ENU")
+DISTURBANCE_ESTIMATE = Topic("/quadnn/disturbance_estimate", "geometry_msgs/msg/Vector3Stamped",
+                             QoS(RELIABLE, 10), "the NN output d_hat, world ENU [m/s^2]")
+STATUS = Topic("/quadnn/status", "diagnostic_msgs/msg/DiagnosticArray", QoS(RELIABLE, 10),
+               "the controller's diagnostics at 2 Hz")
+TICK = Topic("/quadnn/tick", "sensor_msgs/msg/TimeReference", QoS(RELIABLE, 10),
+             "at every command: header.stamp = the command's stamp, time_ref = stamp of the "
+             "newest pose it used, source = '<node> config <k>' (quadnn replay --check)")
+GROUND_TRUTH = Topic("/sim/ground_truth", "nav_msgs/msg/Odometry", QoS(RELIABLE, 100),
+                     "the sim's true state at each control tick: pose world ENU, twist body FLU")
+DISTURBANCE = Topic("/sim/disturbance", "geometry_msgs/msg/Vector3Stamped", QoS(RELIABLE, 100),
+                    "the true lumped disturbance d of eq. (8) w.r.t. the controller's model, "
+                    "world ENU [m/s^2]")
+CLOCK = Topic("/clock", "rosgraph_msgs/msg/Clock", QoS(RELIABLE, 100),
+              "sim time, published by the sim (lockstep and realtime) or by quadnn replay "
+              "--clock; a reliable publisher also serves rclpy's best-effort clock subscription")
+PARAMETER_EVENTS = Topic("/parameter_events", "rcl_interfaces/msg/ParameterEvent",
+                         QoS(RELIABLE, 1000),
+                         "rcl's parameter changes of every node (rclpy's own profile); recorded "
+                         "so that quadnn replay --check applies live changes")
+
+#: Every quadnn topic (the recorder's default ``topics``).
+TOPICS: tuple[Topic, ...] = (POSE, WRENCH, REFERENCE, DISTURBANCE_ESTIMATE, STATUS, TICK,
+                             GROUND_TRUTH, DISTURBANCE, CLOCK, PARAMETER_EVENTS)
+#: What the controller publishes (the closed loop's recorder waits for these first).
+CONTROLLER_OUTPUTS: tuple[Topic, ...] = (WRENCH, REFERENCE, DISTURBANCE_ESTIMATE, STATUS, TICK)
+
+
+def by_name(name: str) -> Topic | None:
+    """The quadnn topic of that (default) name, ``None`` for any other topic."""
+    return next((t for t in TOPICS if t.name == name), None)
+
+
+# -- the controller's topic parameters ---------------------------------------------------------
+
+#: Prefix of the controller's :class:`TopicNames` parameters.
+TOPICS_PREFIX = "topics."
+
+
+@dataclass(frozen=True)
+class TopicNames:
+    """Topic names of the controller node (``topics.*``, read-only: fixed at start-up)."""
+
+    pose: str = param(POSE.name, doc="geometry_msgs/PoseStamped in (sensor-data QoS)")
+    wrench: str = param(WRENCH.name, doc="geometry_msgs/WrenchStamped out (FLU, reliable)")
+    reference: str = param(REFERENCE.name, doc="geometry_msgs/PoseStamped out (ENU)")
+    disturbance: str = param(DISTURBANCE_ESTIMATE.name,
+                             doc="geometry_msgs/Vector3Stamped out: d_hat, world ENU, m/s^2")
+    status: str = param(STATUS.name, doc="diagnostic_msgs/DiagnosticArray out, 2 Hz")
+    tick: str = param(TICK.name,
+                      doc="sensor_msgs/TimeReference out at every command: header.stamp = the "
+                          "command's stamp, time_ref = stamp of the newest pose it used (for "
+                          "quadnn replay --check)")
+
+
+__all__ = [
+    "BEST_EFFORT",
+    "CLOCK",
+    "CONTROLLER_NODE",
+    "CONTROLLER_OUTPUTS",
+    "DISTURBANCE",
+    "DISTURBANCE_ESTIMATE",
+    "GROUND_TRUTH",
+    "PARAMETER_EVENTS",
+    "POSE",
+    "RECORDER_NODE",
+    "REFERENCE",
+    "RELIABLE",
+    "REPLAY_NODE",
+    "SENSOR_DATA",
+    "SIM_NODE",
+    "STATUS",
+    "TICK",
+    "TOPICS",
+    "TOPICS_PREFIX",
+    "TRANSIENT_LOCAL",
+    "VOLATILE",
+    "WRENCH",
+    "QoS",
+    "Topic",
+    "TopicNames",
+    "by_name",
+    "fully_qualified",
+]
