@@ -38,6 +38,7 @@ import enum
 import math
 from collections import deque
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -61,6 +62,8 @@ MAX_SUBSTEPS = 2000
 SENT_KEPT = 64
 
 _MODEL = VehicleModel()
+_ZERO3 = np.zeros(3)
+_ZERO3.flags.writeable = False
 #: The board the shipped NN gains assume (gains.damping: onboard in params/controller.yaml;
 #: = sim.yaml airframe.board.rate_damping), N m s: [0.098, 0.0952, 0].
 _BOARD_DEFAULT: Vec3 = NNGains(damping="onboard").board_damping(_MODEL)
@@ -111,8 +114,7 @@ class Transition:
     reason: str
 
 
-@dataclass(frozen=True, eq=False)
-class AttitudePrediction:
+class AttitudePrediction(NamedTuple):
     """A dead-reckoned rotational state.
 
     Attributes
@@ -121,6 +123,8 @@ class AttitudePrediction:
     R : (3, 3) attitude, body FRD -> NED.
     Omega : (3,) body rate, rad/s, FRD.
     tau : (3,) torque commanded at ``t`` and held from then on, N m, FRD.
+
+    A named tuple: the level hold records one per tick.
     """
 
     t: float
@@ -308,13 +312,14 @@ class Failsafe:
         """
         R = np.asarray(R, dtype=np.float64)
         Om = np.asarray(Omega, dtype=np.float64)
-        tq = np.zeros(3) if tau is None else np.asarray(tau, dtype=np.float64)
+        tq = _ZERO3 if tau is None else np.asarray(tau, dtype=np.float64)
         if R.shape != (3, 3) or Om.shape != (3,) or tq.shape != (3,):
             raise ValueError(f"expected R (3, 3), Omega (3,), tau (3,); got {R.shape}, "
                              f"{Om.shape}, {tq.shape}")
         s = float(t) if stamp is None else float(stamp)
-        if not (math.isfinite(t) and math.isfinite(s) and np.isfinite(R).all()
-                and np.isfinite(Om).all() and np.isfinite(tq).all()):
+        # one sum of Python floats: any inf or nan (or an overflow of absurd values) shows
+        if not math.isfinite(t + s + sum(R.ravel().tolist()) + sum(Om.tolist())
+                             + sum(tq.tolist())):
             return
         a = self.attitude
         if a is None or s != a.t or self._predicting:  # a new estimate: the new anchor

@@ -29,7 +29,9 @@ exact (coupled) set the four rotors can produce.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -69,8 +71,7 @@ class OutputLimits:
     )
 
 
-@dataclass(frozen=True)
-class GuardedCommand:
+class GuardedCommand(NamedTuple):
     """Outcome of :func:`guard_command`.
 
     Attributes
@@ -84,6 +85,8 @@ class GuardedCommand:
         law raised).
     substituted : what replaced a non-finite input (``""`` if nothing did): the substitute's
         name, or ``"zero"`` if the substitute was not finite either.
+
+    A named tuple: one is made per tick, at up to 1 kHz.
     """
 
     command: Command
@@ -99,7 +102,9 @@ class GuardedCommand:
 
 
 def _as_parts(cmd: Command) -> tuple[float, FloatArray]:
-    tau = np.asarray(cmd.tau, dtype=np.float64)
+    tau = cmd.tau
+    if type(tau) is not np.ndarray or tau.dtype != np.float64:
+        tau = np.asarray(tau, dtype=np.float64)
     if tau.shape != (3,):
         raise ValueError(f"expected a (3,) torque, got shape {tau.shape}")
     return float(cmd.T), tau
@@ -119,12 +124,20 @@ def first_nonfinite(cmd: Command) -> str:
     return ""
 
 
-def _clamp(T: float, tau: FloatArray, limits: OutputLimits) -> GuardedCommand:
+_UNCLAMPED = (False, False, False)
+
+
+def _clamp(cmd: Command, T: float, tau: list[float], limits: OutputLimits) -> GuardedCommand:
+    """Clamp a finite command; an unclamped one is passed on as it is. On Python floats: this
+    runs once per tick, at up to 1 kHz."""
     T_c = min(max(T, 0.0), limits.thrust_max)
-    lim = np.asarray(limits.torque_max, dtype=np.float64)
-    tau_c = np.clip(tau, -lim, lim)
-    hit = (tau_c != tau).tolist()
-    return GuardedCommand(Command(T_c, tau_c), T_c != T, (hit[0], hit[1], hit[2]), "", "")
+    t0, t1, t2 = tau
+    l0, l1, l2 = limits.torque_max
+    c0, c1, c2 = min(max(t0, -l0), l0), min(max(t1, -l1), l1), min(max(t2, -l2), l2)
+    hit = (c0 != t0, c1 != t1, c2 != t2)
+    if T_c == T and hit == _UNCLAMPED:
+        return GuardedCommand(cmd, False, _UNCLAMPED, "", "")
+    return GuardedCommand(Command(T_c, np.array([c0, c1, c2])), T_c != T, hit, "", "")
 
 
 def guard_command(cmd: Command, limits: OutputLimits, substitute: Command | None = None,
@@ -149,10 +162,10 @@ def guard_command(cmd: Command, limits: OutputLimits, substitute: Command | None
         If a torque is not a (3,) vector (a programming error, not bad data).
     """
     T, tau = _as_parts(cmd)
-    bad = first_nonfinite(cmd)
-    if not bad:
-        return _clamp(T, tau, limits)
-    return _substituted(bad, limits, substitute, substitute_name)
+    t = tau.tolist()
+    if math.isfinite(T) and math.isfinite(t[0]) and math.isfinite(t[1]) and math.isfinite(t[2]):
+        return _clamp(cmd if type(cmd.T) is float else Command(T, tau), T, t, limits)
+    return _substituted(first_nonfinite(cmd), limits, substitute, substitute_name)
 
 
 def _substituted(why: str, limits: OutputLimits, substitute: Command | None,
@@ -161,7 +174,7 @@ def _substituted(why: str, limits: OutputLimits, substitute: Command | None,
     out = Command(0.0, np.zeros(3))
     if substitute is not None and not first_nonfinite(substitute):
         T_s, tau_s = _as_parts(substitute)
-        out, name = _clamp(T_s, tau_s, limits).command, substitute_name
+        out, name = _clamp(substitute, T_s, tau_s.tolist(), limits).command, substitute_name
     return GuardedCommand(out, False, (False, False, False), why, name)
 
 
@@ -182,8 +195,8 @@ class GuardedStep:
 
 def guarded_step(controller: Controller, state: VehicleState, reference: ReferenceSample,
                  dt: float | None, limits: OutputLimits, *, adapt: bool = True,
-                 substitute: Command | None = None,
-                 substitute_name: str = "substitute") -> GuardedStep:
+                 substitute: Command | None = None, substitute_name: str = "substitute",
+                 fallback: Callable[[], tuple[Command, str]] | None = None) -> GuardedStep:
     """One law step on the guarded path (docs/design.md section 9).
 
     Parameters
@@ -196,6 +209,8 @@ def guarded_step(controller: Controller, state: VehicleState, reference: Referen
     adapt : keep the update this sample computes (False: frozen adaptation).
     substitute, substitute_name : what replaces a non-finite command (see
         :func:`guard_command`).
+    fallback : when there is no ``substitute``, made only if the command is not finite:
+        ``() -> (substitute, its name)``.
 
     Returns
     -------
@@ -206,7 +221,11 @@ def guarded_step(controller: Controller, state: VehicleState, reference: Referen
         with np.errstate(all="ignore"):  # a non-finite result is reported by the guard
             raw = controller.step(state, reference, dt)
         g = guard_command(raw, limits, substitute, substitute_name)
+        if g.nonfinite and substitute is None and fallback is not None:
+            g = guard_command(raw, limits, *fallback())
     except (ArithmeticError, ValueError) as exc:
+        if substitute is None and fallback is not None:
+            substitute, substitute_name = fallback()
         g = _substituted(f"the law raised {type(exc).__name__}: {exc}", limits, substitute,
                          substitute_name)
     kept = adapt and not g.clamped and not g.nonfinite

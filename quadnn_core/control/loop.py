@@ -31,7 +31,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -75,8 +75,7 @@ class PoseOutcome:
     detail: str = ""
 
 
-@dataclass(frozen=True)
-class TickOutput:
+class TickOutput(NamedTuple):
     """One tick's outputs (the node publishes them stamped ``t``).
 
     Attributes
@@ -284,10 +283,8 @@ class ControlLoop:
     def _law_command(self, t: float, dt: float | None, state: VehicleState,
                      ref: ReferenceSample, stamp: float | None) -> Command:
         fs = self.failsafe
-        substitute, name = hold_substitute(fs.params, fs.hover_thrust)
         step = guarded_step(self.controller, state, ref, dt, self.params.limits,
-                            adapt=not self.frozen, substitute=substitute,
-                            substitute_name=name)
+                            adapt=not self.frozen, fallback=self._hold_substitute)
         g = step.guarded
         if g.clamped or g.nonfinite:
             self._book(t, g, "law")
@@ -298,6 +295,11 @@ class ControlLoop:
         if not g.nonfinite and not g.thrust_clamped:  # a clamped T says nothing of hover
             fs.observe_thrust(g.command.T, 1.0 / self.params.control_rate if dt is None else dt)
         return g.command
+
+    def _hold_substitute(self) -> tuple[Command, str]:
+        """What replaces a non-finite command: the failsafe's descent (zero before a hover
+        thrust is known)."""
+        return hold_substitute(self.failsafe.params, self.failsafe.hover_thrust)
 
     def _failsafe_command(self, t: float) -> Command:
         fs = self.failsafe

@@ -13,8 +13,7 @@ its previous call gets exactly the scheme the node flies.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -26,8 +25,7 @@ FloatArray = NDArray[np.float64]
 Vec3 = tuple[float, float, float]
 
 
-@dataclass(frozen=True)
-class Diagnostics:
+class Diagnostics(NamedTuple):
     """What a law reports after a step (NED / FRD, SI).
 
     Attributes
@@ -39,6 +37,8 @@ class Diagnostics:
         bounds (per axis for the NN law; ``[|W_f|, |W_M|, 0]`` for the geometric law).
     psi_norm, psi_bound : the robust term's norm and bound (0 where the law has none).
     projection_active : a projection acted on the last integration.
+
+    A named tuple: a law reports one per step, at up to 1 kHz.
     """
 
     d_hat: FloatArray
