@@ -11,10 +11,11 @@ Pure functions (numpy and the standard library; no clock, no ROS). Frames as in
 - :func:`hold_substitute` is the substitute the node uses: the failsafe's HOLD command
   (``(1 - descent_fraction)`` times the recent hover thrust, zero torque) when a hover thrust is
   known, else zero thrust and torque.
-- :func:`guarded_step` is the node's whole guarded path for one law step: snapshot, step, guard,
-  and anti-windup. The adaptive state keeps the step's integration only when adaptation is on and
-  the command was finite and not clamped; otherwise the pre-step snapshot is restored (on a
-  clamped tick the laws would integrate an error the actuators cannot act on: wind-up). A law
+- :func:`guarded_step` is the control stack's guarded path for one law step: step, guard, and
+  anti-windup. The update the step computed stays pending (to be integrated at the next step,
+  :mod:`quadnn_core.controllers.base`) only when adaptation is on and the command was finite and
+  not clamped; otherwise it is discarded (on a clamped tick the laws would integrate an error
+  the actuators cannot act on: wind-up). A law
   that raises an arithmetic error (e.g. ``OverflowError``; the shipped laws no longer raise one on
   absurd finite states) or a ``ValueError`` (the geometric law's singular set) is treated like a
   non-finite command: nothing escapes.

@@ -76,11 +76,11 @@ the last one are in the status (``failsafe.*``) and each transition is logged.
 
 Output guards (:func:`quadnn_core.guards.guard_command`): every command, the law's or the
 failsafe's, is clamped to ``T in [0, limits.thrust_max]`` and ``|tau_i| <= limits.torque_max[i]``
-(saturations counted, ``saturation.*``). Anti-windup: on a tick whose law command was clamped the
-adaptive laws are not integrated (the pre-step snapshot is restored, as ``~/set_adaptation
-false`` does), counted in ``saturation.adaptation_skipped``. A NaN or inf command never leaves the
-node: it is replaced by the failsafe's HOLD descent (by zero if no hover thrust is known yet), the
-adaptive state is restored, and the reason goes to the log and the status
+(saturations counted, ``saturation.*``). Anti-windup: the update a tick with a clamped law command
+computed is discarded, never integrated (as ``~/set_adaptation false`` does), counted in
+``saturation.adaptation_skipped``. A NaN or inf command never leaves the node: it is replaced by
+the failsafe's HOLD descent (by zero if no hover thrust is known yet), its update is discarded,
+and the reason goes to the log and the status
 (``guard.substituted_commands``, ``guard.last_substitution``); a law that raises (the
 geometric law's singular set, an arithmetic error on a state near the float limit) is handled
 the same way instead of stopping the node. A non-finite disturbance estimate is not published
