@@ -64,6 +64,13 @@ SENT_KEPT = 64
 _MODEL = VehicleModel()
 _ZERO3 = np.zeros(3)
 _ZERO3.flags.writeable = False
+
+
+def _f64(a: object) -> FloatArray:
+    """``a`` as a float64 array (itself when it is one already)."""
+    if type(a) is np.ndarray and a.dtype == np.float64:
+        return a
+    return np.asarray(a, dtype=np.float64)
 #: The board the shipped NN gains assume (gains.damping: onboard in params/controller.yaml;
 #: = sim.yaml airframe.board.rate_damping), N m s: [0.098, 0.0952, 0].
 _BOARD_DEFAULT: Vec3 = NNGains(damping="onboard").board_damping(_MODEL)
@@ -305,14 +312,16 @@ class Failsafe:
             with the stamp of the previous one (no new pose) only records ``tau``, so the dead
             reckoning starts from the last pose and replays every torque sent since.
 
+        The arrays are kept, not copied (this runs at every tick): do not modify them afterwards.
+
         Raises
         ------
         ValueError
             On wrong shapes. A non-finite estimate or torque is ignored.
         """
-        R = np.asarray(R, dtype=np.float64)
-        Om = np.asarray(Omega, dtype=np.float64)
-        tq = _ZERO3 if tau is None else np.asarray(tau, dtype=np.float64)
+        R = _f64(R)
+        Om = _f64(Omega)
+        tq = _ZERO3 if tau is None else _f64(tau)
         if R.shape != (3, 3) or Om.shape != (3,) or tq.shape != (3,):
             raise ValueError(f"expected R (3, 3), Omega (3,), tau (3,); got {R.shape}, "
                              f"{Om.shape}, {tq.shape}")
@@ -323,10 +332,10 @@ class Failsafe:
             return
         a = self.attitude
         if a is None or s != a.t or self._predicting:  # a new estimate: the new anchor
-            self.attitude = AttitudePrediction(s, R.copy(), Om.copy(), self._torque_at(s))
+            self.attitude = AttitudePrediction(s, R, Om, self._torque_at(s))
             while self._sent and self._sent[0][0] <= s:
                 self._sent.popleft()
-        self._sent.append((float(t), tq.copy()))
+        self._sent.append((float(t), tq))
         self._predicting = False
 
     def _torque_at(self, s: float) -> FloatArray:

@@ -128,19 +128,6 @@ def first_nonfinite(cmd: Command) -> str:
 _UNCLAMPED = (False, False, False)
 
 
-def _clamp(cmd: Command, T: float, tau: list[float], limits: OutputLimits) -> GuardedCommand:
-    """Clamp a finite command; an unclamped one is passed on as it is. On Python floats: this
-    runs once per tick, at up to 1 kHz."""
-    T_c = min(max(T, 0.0), limits.thrust_max)
-    t0, t1, t2 = tau
-    l0, l1, l2 = limits.torque_max
-    c0, c1, c2 = min(max(t0, -l0), l0), min(max(t1, -l1), l1), min(max(t2, -l2), l2)
-    hit = (c0 != t0, c1 != t1, c2 != t2)
-    if T_c == T and hit == _UNCLAMPED:
-        return GuardedCommand(cmd, False, _UNCLAMPED, "", "")
-    return GuardedCommand(Command(T_c, np.array([c0, c1, c2])), T_c != T, hit, "", "")
-
-
 def guard_command(cmd: Command, limits: OutputLimits, substitute: Command | None = None,
                   substitute_name: str = "substitute") -> GuardedCommand:
     """Clamp ``cmd`` to ``limits``, or replace it if it is not finite.
@@ -163,9 +150,16 @@ def guard_command(cmd: Command, limits: OutputLimits, substitute: Command | None
         If a torque is not a (3,) vector (a programming error, not bad data).
     """
     T, tau = _as_parts(cmd)
-    t = tau.tolist()
-    if math.isfinite(T) and math.isfinite(t[0]) and math.isfinite(t[1]) and math.isfinite(t[2]):
-        return _clamp(cmd if type(cmd.T) is float else Command(T, tau), T, t, limits)
+    t0, t1, t2 = tau.tolist()  # on Python floats: this runs once per tick, at up to 1 kHz
+    if math.isfinite(T) and math.isfinite(t0) and math.isfinite(t1) and math.isfinite(t2):
+        T_c = min(max(T, 0.0), limits.thrust_max)
+        l0, l1, l2 = limits.torque_max
+        c0, c1, c2 = min(max(t0, -l0), l0), min(max(t1, -l1), l1), min(max(t2, -l2), l2)
+        if T_c == T and c0 == t0 and c1 == t1 and c2 == t2:  # the common case: passed on
+            return GuardedCommand(cmd if type(cmd.T) is float else Command(T, tau), False,
+                                  _UNCLAMPED, "", "")
+        return GuardedCommand(Command(T_c, np.array([c0, c1, c2])), T_c != T,
+                              (c0 != t0, c1 != t1, c2 != t2), "", "")
     return _substituted(first_nonfinite(cmd), limits, substitute, substitute_name)
 
 
@@ -174,8 +168,7 @@ def _substituted(why: str, limits: OutputLimits, substitute: Command | None,
     name = "zero"
     out = Command(0.0, np.zeros(3))
     if substitute is not None and not first_nonfinite(substitute):
-        T_s, tau_s = _as_parts(substitute)
-        out, name = _clamp(substitute, T_s, tau_s.tolist(), limits).command, substitute_name
+        out, name = guard_command(substitute, limits).command, substitute_name
     return GuardedCommand(out, False, (False, False, False), why, name)
 
 

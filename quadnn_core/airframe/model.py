@@ -224,10 +224,13 @@ def _make_rhs(params: AirframeParams) -> _Rhs:
     return rhs
 
 
-def _rk4(rhs: _Rhs, y: list[float], u: Sequence[float], h: float) -> list[float]:
-    """One classic Runge-Kutta 4 step of ``dy/dt = rhs(y, u)`` with ``u`` held."""
+def _rk4(rhs: _Rhs, y: list[float], u: Sequence[float], h: float,
+         k1: list[float] | None = None) -> list[float]:
+    """One classic Runge-Kutta 4 step of ``dy/dt = rhs(y, u)`` with ``u`` held (``k1``: the
+    first stage, ``rhs(y, u)``, when it is known already)."""
     hh = 0.5 * h
-    k1 = rhs(y, u)
+    if k1 is None:
+        k1 = rhs(y, u)
     k2 = rhs([a + hh * b for a, b in zip(y, k1, strict=True)], u)
     k3 = rhs([a + hh * b for a, b in zip(y, k2, strict=True)], u)
     k4 = rhs([a + h * b for a, b in zip(y, k3, strict=True)], u)
@@ -287,6 +290,9 @@ class Airframe:
         p = self.params
         self.allocation = RotorAllocation(p.rotors)
         self._rhs = _make_rhs(p)
+        #: The last :meth:`accelerations` evaluation ``(state, y, u, rhs(y, u))``: the first RK4
+        #: stage of a step from that state with that command (:meth:`_first_stage`).
+        self._stage: tuple[AirframeState, list[float], list[float], list[float]] | None = None
         self._lag = p.rotors.time_constant > 0.0
         self._inv_tau = 1.0 / p.rotors.time_constant if self._lag else 0.0
         self._wind_on = p.wind.enabled
@@ -342,6 +348,15 @@ class Airframe:
         )
 
     # -- internals ---------------------------------------------------------------------------
+
+    def _first_stage(self, state: AirframeState, y: list[float], u: list[float]
+                     ) -> list[float] | None:
+        """``rhs(y, u)`` if :meth:`accelerations` evaluated exactly it at ``state`` (the
+        simulator logs the true accelerations at each tick, then steps from there)."""
+        st = self._stage
+        if st is not None and st[0] is state and st[1] == y and st[2] == u:
+            return st[3]
+        return None
 
     def _pack(self, state: AirframeState, T_c: Sequence[float]) -> list[float]:
         y: list[float] = (
@@ -417,17 +432,19 @@ class Airframe:
                     while t_next <= t + _TIME_TOL:
                         t_next += Ts
                 u = self._inputs(T_c, wd, t_next - Ts)
+                k1 = self._first_stage(state, y, u) if t == state.t else None
                 if t_next < t_end - _TIME_TOL:
                     # the noise sample changes inside this step: integrate up to the boundary
-                    y = _rk4(rhs, y, u, t_next - t)
+                    y = _rk4(rhs, y, u, t_next - t, k1)
                     self._post(y)
                     t = t_next
                     continue
-                y = _rk4(rhs, y, u, t_end - t)
+                y = _rk4(rhs, y, u, t_end - t, k1)
                 break
             w_d = _frozen(np.array(wd))
         else:
-            y = _rk4(rhs, y, self._inputs(T_c, (0.0, 0.0, 0.0), t), dt)
+            u = self._inputs(T_c, (0.0, 0.0, 0.0), t)
+            y = _rk4(rhs, y, u, dt, self._first_stage(state, y, u))
         self._post(y)
         ya = _frozen(np.array(y))
         nxt = AirframeState(
@@ -467,8 +484,10 @@ class Airframe:
         state ``state.rotor_thrust`` with lag. The floor's contact force is not included.
         """
         T_c, _ = self._command(cmd)
-        k = self._rhs(self._pack(state, T_c),
-                      self._inputs(T_c, state.w_d.tolist(), state.t_next_wind - self._wind_Ts))
+        y = self._pack(state, T_c)
+        u = self._inputs(T_c, state.w_d.tolist(), state.t_next_wind - self._wind_Ts)
+        k = self._rhs(y, u)
+        self._stage = (state, y, u, k)
         return np.array(k[_V:_R]), np.array(k[_W:_VW])
 
     def disturbance(self, state: AirframeState) -> tuple[FloatArray, FloatArray]:

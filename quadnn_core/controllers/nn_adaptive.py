@@ -105,6 +105,7 @@ class NNAdaptiveController:
         )
         self.state = self.initial_state()
         self.last = NNDiagnostics()
+        self._norms2: list[float] | None = None  # squared row norms after the last integration
         a = cfg.adaptation
         self._bounds: Vec3 = (a.theta_B, a.theta_B, a.theta_B)
 
@@ -246,6 +247,7 @@ class NNAdaptiveController:
         torque (N m) for this sample (:mod:`quadnn_core.controllers.base`)."""
         ad = self.state
         active = False
+        self._norms2 = None
         if ad.pending is not None and dt is not None and math.isfinite(dt):
             active = self._adapt(*ad.pending, dt)
         ad.pending = None
@@ -259,8 +261,11 @@ class NNAdaptiveController:
             ad.pending = (e, W, d_hat)
         last = self.last
         last.z_p, last.z_v, last.d_hat = z_p, z_v, d_hat
-        th = self.state.theta_hat_T
-        last.theta_norms = np.sqrt(np.einsum("ij,ij->i", th, th))
+        if self._norms2 is not None:  # the integration's own (exact-arithmetic) row norms
+            last.theta_norms = np.sqrt(np.array(self._norms2))
+        else:
+            th = self.state.theta_hat_T
+            last.theta_norms = np.sqrt(np.einsum("ij,ij->i", th, th))
         last.psi_norm = float(np.sqrt(self.state.psi_hat @ self.state.psi_hat))
         last.projection_active = active
         return cmd
@@ -295,6 +300,7 @@ class NNAdaptiveController:
         e_l, dh = list(e_s), d_hat.tolist()
         lim2 = (B + ac.theta_eps1) ** 2
         keep = [0.0, 0.0, 0.0]
+        norms2 = [0.0, 0.0, 0.0]
         active = False
         for i in range(3):
             scale = 0.0
@@ -309,10 +315,13 @@ class NNAdaptiveController:
                 f = math.sqrt(lim2 / new2)
                 a, b = a * f, b * f
                 ad.guard_clips += 1
+                new2 = lim2
             keep[i] = a
+            norms2[i] = new2
             e_l[i] = b
         th *= np.array(keep)[:, None]
         th += np.multiply.outer(np.array(e_l), W)  # eqs. (15)-(16)
+        self._norms2 = norms2
         # eqs. (17)-(18) on three scalars
         eps = self.config.gains.eps_tanh
         psi = ad.psi_hat.tolist()

@@ -65,6 +65,7 @@ class VehicleSession:
         self._board_period = 1.0 / b.rate if b.enabled else math.inf
         self._k_board = 0
         self.tau_board = np.zeros(3)
+        self._board_torque = False  # tau_board has a non-zero component
         self.command = Command(0.0, np.zeros(3))
         self.next_frame = mocap.next_frame_time(self.t) if mocap is not None else math.inf
         self.pending: deque[PoseSample] = deque()
@@ -73,7 +74,7 @@ class VehicleSession:
 
     def applied_command(self) -> Command:
         """The held command plus the board torque: what the rotors are asked for now."""
-        if not self.tau_board.any():
+        if not self._board_torque:
             return self.command
         return Command(self.command.T, self.command.tau + self.tau_board)
 
@@ -96,6 +97,7 @@ class VehicleSession:
         b = self._board
         if b.enabled and self._k_board * self._board_period <= self.t + tol:
             self.tau_board = board_torque(b.rate_damping, b.rate_limit, self.state.Omega)
+            self._board_torque = bool(self.tau_board.any())
             self._k_board += 1
 
     def _rebuild_airframe(self) -> None:
