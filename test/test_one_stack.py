@@ -110,3 +110,22 @@ def test_through_the_message_bridge_the_commands_agree_to_the_replay_tolerance(
     print(f"largest difference through the bridge: {np.max(np.abs(a - b)):.3g} "
           f"({worst:.3g} of the tolerance)")
     assert worst <= 1.0
+
+
+def test_each_command_carries_the_board_damping_the_vehicle_must_apply(
+        flown: tuple[str, list[Event], list[Command], Path]) -> None:
+    # given the node's stack for the experimental path (damping on the flight board)
+    _controller, events, _commands, params_file = flown
+    loop = node_loop(params_file)
+    out = None
+    for kind, now, data in events[:20]:
+        if kind == "pose":
+            loop.on_pose(now, *data)
+        else:
+            out = loop.tick(now) or out
+    assert out is not None
+    # then the damping it leaves to the board is the simulated board's (the split is exact)
+    board = resolve_run(load_scenario("clelia_mass")).airframe.board
+    assert board.enabled
+    np.testing.assert_allclose(out.board_damping, board.rate_damping, rtol=1e-12)
+    assert out.board_damping == loop.controller.board_damping

@@ -88,6 +88,9 @@ class TickOutput(NamedTuple):
     mode : failsafe mode at this tick.
     dt : s, the interval integrated at this tick (None: nothing integrated).
     diagnostics : the law's report (None on a failsafe tick).
+    board_damping : N m s per FRD axis, the body-rate damping the law leaves to the vehicle's
+        flight board (:attr:`Controller.board_damping`): what the vehicle side must apply with
+        this command (zeros when the law damps itself).
     """
 
     t: float
@@ -97,6 +100,7 @@ class TickOutput(NamedTuple):
     mode: Mode
     dt: float | None
     diagnostics: Diagnostics | None = None
+    board_damping: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -278,7 +282,7 @@ class ControlLoop:
             cmd = self._failsafe_command(t)
         self.publishing = True
         self.n_commands += 1
-        return TickOutput(t, cmd, ref, d_hat, mode, dt, diag)
+        return TickOutput(t, cmd, ref, d_hat, mode, dt, diag, self.failsafe.board_damping)
 
     def _law_command(self, t: float, dt: float | None, state: VehicleState,
                      ref: ReferenceSample, stamp: float | None) -> Command:
