@@ -21,11 +21,12 @@ from quadnn_core.sim import simulate
 from quadnn_core.trajectories import make_trajectory
 from quadnn_tools.params_files import deep_merge, load_scenario, resolve_run
 
+#: Each sets n itself: the experimental scenarios ship n = 512, Table I has 1024.
 VARIANTS = [
-    "{}",
+    '{"network": {"n": 1024}}',
     '{"network": {"n": 512}}',
-    '{"adaptation": {"K_theta": 0.075}}',
-    '{"adaptation": {"K_theta": 0.05}}',
+    '{"network": {"n": 1024}, "adaptation": {"K_theta": 0.075}}',
+    '{"network": {"n": 1024}, "adaptation": {"K_theta": 0.05}}',
 ]
 SCENARIOS = ["clelia_wind", "clelia_mass", "fan_hover", "ground_effect"]
 KEYS = {"clelia_wind": "ss_mean_err_m", "clelia_mass": "ss_mean_err_m",
