@@ -1,19 +1,28 @@
-"""Bags: the golden flights replay exactly, every reader reads them, bad bags say what is wrong.
+"""Bags: the golden flights replay within tolerance, every reader reads them, bad bags say what
+is wrong.
 
 The golden bags of ``test/data/`` are real closed-loop flights (``make golden``,
 :mod:`quadnn_ros.golden`): controller, sim and recorder over DDS, ``clelia_mass`` for 10 s, one
 per controller. ``quadnn replay --check`` recomputes every recorded command from the recorded
 poses and parameters with the node's own code (:class:`quadnn_core.control.stack.ControlLoop`).
+They were recorded on another machine: the recomputation agrees to the last bits only (libm and
+numpy's SIMD paths differ between CPUs, 4.4e-16 N here), so they are checked within the stated
+tolerance (:data:`quadnn_tools.replay.ATOL`, ``RTOL``). Bit-identity is asserted only where one
+test records a bag and replays it on the same machine (the live gain change and the real-time
+flights below).
 """
 
 from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 from collections import Counter
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -42,12 +51,18 @@ def error_line(capsys: pytest.CaptureFixture[str]) -> str:
 @pytest.mark.parametrize("controller", CONTROLLERS)
 def test_golden_bag_is_small_and_passes_the_replay_check(
         controller: str, capsys: pytest.CaptureFixture[str]) -> None:
+    from quadnn_tools.replay import ATOL, RTOL
+
     bag = GOLDEN[controller]
     assert bag.stat().st_size < 2_000_000
     assert quadnn("replay", bag, "--check") == 0
     out = capsys.readouterr().out
-    assert "PASS" in out and "largest difference 0" in out, out
+    # within the stated tolerance (another machine's last bits), and the report says by how much
+    assert "PASS" in out and f"tolerance {ATOL:g} + {RTOL:g} |recorded|" in out, out
+    worst = re.search(r"largest difference (\S+)", out)
+    assert worst is not None and float(worst.group(1)) <= ATOL, out
     assert "450 commands" in out  # 10 s at 45 Hz, every one compared
+    print(f"\n{controller}: largest difference {worst.group(1)}")
 
 
 @pytest.mark.parametrize(("controller", "gain"), [
@@ -62,9 +77,37 @@ def test_changing_one_gain_fails_the_check_naming_the_first_message(
 
 
 def test_a_tighter_tolerance_is_honoured_and_the_default_is_stated(
-        capsys: pytest.CaptureFixture[str]) -> None:
-    assert quadnn("replay", GOLDEN["nn"], "--check", "--atol", "0", "--rtol", "0") == 0
-    assert "tolerance 0 + 0 |recorded|" in capsys.readouterr().out
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from quadnn_tools.replay import ATOL, RTOL, check_bag
+
+    # the default is stated and the golden bag passes it
+    assert quadnn("replay", GOLDEN["nn"], "--check") == 0
+    assert f"tolerance {ATOL:g} + {RTOL:g} |recorded|" in capsys.readouterr().out
+    # given a copy of the bag with one recorded command moved by 1e-7 N m (far above any
+    # machine's last bits, far below a control effect)
+    nudged = tmp_path / "nudged.mcap"
+    _rewrite(GOLDEN["nn"], nudged, edit=_nudge("/cmd/wrench", 200, "torque.x", 1e-7))
+    # then the default tolerance fails naming that message and field, a tolerance above the
+    # nudge passes it, one just below it fails again: the tolerance given is the one used
+    report = check_bag(nudged)
+    assert not report.ok and report.mismatched == 1, report.text()
+    assert report.first is not None and (report.first.index, report.first.field) == (
+        200, "torque.x"), report.text()
+    assert check_bag(nudged, atol=2e-7, rtol=0.0).ok
+    assert not check_bag(nudged, atol=0.5e-7, rtol=0.0).ok
+    assert quadnn("replay", nudged, "--check", "--atol", "2e-7", "--rtol", "0") == 0
+    assert "tolerance 2e-07 + 0 |recorded|" in capsys.readouterr().out
+    # and on the untouched bag a tolerance below the measured difference fails naming a field
+    # that differs by more than it (on the machine that recorded it the difference is 0: exact)
+    golden = check_bag(GOLDEN["nn"])
+    worst = max(golden.max_abs_diff.values())
+    print(f"\ngolden nn: largest difference {worst:.3g} ({golden.max_abs_diff})")
+    if worst > 0.0:
+        tight = check_bag(GOLDEN["nn"], atol=worst / 2, rtol=0.0)
+        assert not tight.ok and tight.first is not None
+        assert golden.max_abs_diff[tight.first.field] > worst / 2, tight.text()
+    else:
+        assert check_bag(GOLDEN["nn"], atol=0.0, rtol=0.0).ok
 
 
 def test_every_reader_reads_the_golden_bags_message_for_message() -> None:
@@ -182,8 +225,10 @@ def test_a_missing_or_foreign_file_is_refused(content: bytes | None, expected: s
     assert expected in error_line(capsys)
 
 
-def _copy_without(src_path: Path, dst: Path, *drop: str) -> None:
-    """``src_path`` rewritten without the topics ``drop`` (metadata kept)."""
+def _rewrite(src_path: Path, dst: Path, *, drop: tuple[str, ...] = (),
+             edit: Callable[[Any, Any], bytes | None] | None = None) -> None:
+    """``src_path`` rewritten without the topics ``drop`` (metadata kept); ``edit(bag, m)``
+    may return new bytes for a message (None: unchanged)."""
     from mcap.writer import Writer
 
     from msg_bridge.bag import open_bag
@@ -203,8 +248,30 @@ def _copy_without(src_path: Path, dst: Path, *drop: str) -> None:
                 sch = src.schemas[ch.schema_id]
                 ids[m.topic] = w.register_channel(
                     m.topic, "cdr", w.register_schema(sch.name, sch.encoding, sch.data))
-            w.add_message(ids[m.topic], m.log_time, m.data, m.publish_time, m.sequence)
+            data = (edit(src, m) if edit is not None else None) or m.data
+            w.add_message(ids[m.topic], m.log_time, data, m.publish_time, m.sequence)
         w.finish()
+
+
+def _copy_without(src_path: Path, dst: Path, *drop: str) -> None:
+    _rewrite(src_path, dst, drop=drop)
+
+
+def _nudge(topic: str, index: int, name: str, delta: float) -> Callable[[Any, Any], bytes | None]:
+    """An ``edit`` for :func:`_rewrite`: message ``index`` of ``topic`` with its wrench field
+    ``name`` (``"torque.x"``) moved by ``delta``."""
+    from rclpy.serialization import serialize_message
+
+    def edit(bag: Any, m: Any) -> bytes | None:
+        if m.topic != topic or m.index != index:
+            return None
+        msg = bag.decode(m)
+        part, axis = name.split(".")
+        vec = getattr(msg.wrench, part)
+        setattr(vec, axis, getattr(vec, axis) + delta)
+        return bytes(serialize_message(msg))
+
+    return edit
 
 
 def test_a_bag_without_the_pose_topic_names_the_topic(tmp_path: Path,
@@ -396,6 +463,8 @@ def test_a_live_gain_change_mid_flight_is_recorded_and_replayed_exactly(tmp_path
     assert answer.get("ok") is True and float(answer["t"]) < 18.0, answer
     report = check_bag(tmp_path / "flight.mcap")
     assert report.ok, report.text()
+    # recorded and replayed on this machine: bit-identical, not merely within tolerance
+    assert max(report.max_abs_diff.values()) == 0.0, report.max_abs_diff
     assert any("applying 1 recorded parameter change" in n for n in report.notes)
     # ... while the same start parameters without the recorded change (a params file: the
     # events are not applied) match up to the change and depart after it
@@ -415,7 +484,7 @@ def test_a_live_gain_change_mid_flight_is_recorded_and_replayed_exactly(tmp_path
 def test_a_real_time_flight_replays_exactly(tmp_path: Path, trigger: str) -> None:
     """The sim in real time (wall-paced, frames when they are due), the controller on either
     schedule: the bag's /quadnn/tick says which poses each command had, so --check is exact
-    here too, not only for lockstep bags."""
+    (bit-identical on the machine that flew it) here too, not only for lockstep bags."""
     import random
     import signal
 
@@ -447,3 +516,5 @@ def test_a_real_time_flight_replays_exactly(tmp_path: Path, trigger: str) -> Non
     report = check_bag(files.bag)
     print("\n" + report.text())
     assert report.ok and report.compared > 180, report.text()  # about 45 Hz for 5 s
+    # recorded and replayed on this machine: bit-identical, not merely within tolerance
+    assert max(report.max_abs_diff.values()) == 0.0, report.max_abs_diff
