@@ -1,12 +1,15 @@
-"""The controller node over real DDS: rates, thrust, status, start-up validation, live changes.
+"""The controller node: rates, thrust, status, start-up validation, live changes.
 
-Each test runs ``.venv/bin/controller`` as a subprocess on its own random domain (see
-:mod:`ros_helpers_controller`) and talks to it from an rclpy peer in the test process.
+The behaviour tests run the node in the test process on a sim clock the test steps
+(:mod:`ros_inprocess`): rates, periods and stamps are the node's sim time, exact whatever the
+machine's load. The installed console script is run as a subprocess where only that shows it
+(a bad params file refused by the executable ``ros2 run`` would start, its exit code and its one
+stderr line).
 """
 
 from __future__ import annotations
 
-import math
+import itertools
 from pathlib import Path
 from typing import Any
 
@@ -17,131 +20,125 @@ rclpy = pytest.importorskip("rclpy")
 from rclpy.parameter import Parameter, parameter_value_to_python  # noqa: E402
 from ros_helpers_controller import (  # noqa: E402
     CONTROLLER_EXE,
-    controller_process,
     parse_list,
-    random_domain,
-    rig,
     run_controller_to_exit,
     status_values,
-    status_where,
-    wait_until,
     write_params,
 )
+from ros_inprocess import InProcessRig, inprocess_node, stamp_s  # noqa: E402
 
-pytestmark = [
-    pytest.mark.ros,
-    pytest.mark.skipif(not CONTROLLER_EXE.exists(), reason="controller script not installed"),
-]
+pytestmark = pytest.mark.ros
 
 MASS, G = 0.247, 9.81  # params/controller.yaml: model.mass, model.gravity
 RATE = 45.0
-START = 15.0  # s, generous bound on process start + discovery
+CLOCK_STEP = 0.002  # s of sim time per /clock message (the rig's default)
 
 
 @pytest.fixture
 def flying(tmp_path: Path, request: pytest.FixtureRequest) -> Any:
-    """The node on the example params file (plus the test's overrides) and the rig, with
-    poses of a vehicle hovering at ``pose_enu`` (default: exactly at the reference)."""
-    overrides = getattr(request, "param", None) or {}
-    domain = random_domain()
-    params = write_params(tmp_path / "controller.yaml", overrides)
-    with rig(domain) as r, controller_process(params, domain) as proc:
-        r.proc = proc
+    """The node on the example params file (plus the test's overrides) and its peer, poses of
+    a vehicle hovering at ``pose_enu`` (default: exactly at the reference) once started."""
+    with inprocess_node(tmp_path, getattr(request, "param", None) or {}) as r:
         yield r
 
 
-def start_poses(r: Any, pose_enu: tuple[float, float, float] = (0.0, 0.0, 1.0)) -> None:
+def start_poses(r: InProcessRig, pose_enu: tuple[float, float, float] = (0.0, 0.0, 1.0)) -> None:
     r.pose_enu = pose_enu
     r.publish_poses = True
     n = r.wrench.count()
-    wait_until(lambda: r.wrench.count() > n + 2, START, "wrench commands", r.proc)
+    r.until(lambda: r.wrench.count() > n + 2, 1.0, "wrench commands")
 
 
-def next_status(r: Any, timeout: float = 3.0, **want: str) -> dict[str, str]:
-    """The first status published from now on whose values match ``want``."""
-    return status_where(r, timeout, **want)
-
-
-def set_param(r: Any, name: str, value: Any) -> Any:
-    wait_until(r.params.services_are_ready, START, "parameter services", r.proc)
-    res = r.call(r.params.set_parameters([Parameter(name, value=value)]), 5.0,
+def set_param(r: InProcessRig, name: str, value: Any) -> Any:
+    res = r.call(r.params.set_parameters([Parameter(name, value=value)]),
                  f"set_parameters {name}")
     return res.results[0]
 
 
-def get_param(r: Any, name: str) -> Any:
-    res = r.call(r.params.get_parameters([name]), 5.0, f"get_parameters {name}")
+def get_param(r: InProcessRig, name: str) -> Any:
+    res = r.call(r.params.get_parameters([name]), f"get_parameters {name}")
     return parameter_value_to_python(res.values[0])
 
 
-def call_srv(r: Any, client: Any, request: Any) -> Any:
-    wait_until(client.service_is_ready, START, f"service {client.srv_name}", r.proc)
-    return r.call(client.call_async(request), 5.0, client.srv_name)
+def call_srv(r: InProcessRig, client: Any, request: Any) -> Any:
+    assert client.service_is_ready(), client.srv_name
+    return r.call(client.call_async(request), client.srv_name)
+
+
+def rate_of(stamps: list[float]) -> float:
+    return (len(stamps) - 1) / (stamps[-1] - stamps[0])
 
 
 @pytest.mark.parametrize("flying", [{"trigger": "pose"}], indirect=True)
 def test_pose_trigger_computes_each_command_on_a_fresh_pose_at_45_hz(flying: Any) -> None:
-    import numpy as np
-
     r = flying
     start_poses(r)
-    n0 = r.wrench.count()
-    wait_until(lambda: r.wrench.count() >= n0 + 135, 10.0, "3 s of commands", r.proc)
-    got = r.wrench.since(n0)
-    stamps = np.array([m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
-                       for _, m in got])
-    rate = (len(stamps) - 1) / ((stamps[-1] - stamps[0]) * 1e-9)
-    poses = np.array(r.stream_stamps_ns)
-    newest = poses[np.searchsorted(poses, stamps, side="right") - 1]
-    age_ms = (stamps - newest) * 1e-6
-    print(f"\ntrigger pose: {rate:.2f} Hz; command - newest pose: median "
-          f"{np.median(age_ms):.2f} ms, {np.mean(age_ms < 3.0):.0%} within 3 ms")
-    assert abs(rate - RATE) <= 1.0
-    # a timer-driven command waits 0-10 ms for its tick (about 30 % within 3 ms); these
-    # follow their pose by the transport and compute time
-    assert np.mean(age_ms < 3.0) >= 0.7
-    v = next_status(r, publishing="true")
+    n0, k0 = r.wrench.count(), r.tick.count()
+    r.advance(1.5)
+    got = [m for _, m in r.wrench.since(n0)]
+    stamps = [stamp_s(m) for m in got]
+    used = [stamp_s_ref(m) for _, m in r.tick.since(k0)]
+    poses = sorted(r.stream_stamps_ns)
+    # then 45 Hz of the node clock, each command computed on the pose that had just arrived:
+    # its stamp is that pose's (a timer tick waits up to a frame period, 10 ms, for its tick)
+    assert abs(rate_of(stamps) - RATE) <= 0.5
+    assert used == stamps and all(round(t * 1e9) in poses for t in stamps)
+    v = r.status_where(publishing="true")
     assert v["trigger"] == "pose"
-    # the node's own part of it: from taking the pose to the return of the wrench publish
-    assert 0.0 < float(v["pose_to_command_median_s"]) <= float(v["pose_to_command_p99_s"])
-    assert float(v["pose_to_command_median_s"]) < 0.005
+    # the node's own part of it (wall time, from taking the pose to the return of the wrench
+    # publish; its size is bench/bench_realtime_latency.py's business)
+    median, p99 = float(v["pose_to_command_median_s"]), float(v["pose_to_command_p99_s"])
+    print(f"\ntrigger pose: {rate_of(stamps):.3f} Hz of sim time; in-node pose to command "
+          f"median {1e3 * median:.2f} ms, p99 {1e3 * p99:.2f} ms (wall, this machine)")
+    assert 0.0 < median <= p99
+
+
+def stamp_s_ref(msg: Any) -> float:
+    """``/quadnn/tick``'s ``time_ref`` (the newest pose a command used), s."""
+    return msg.time_ref.sec + 1e-9 * msg.time_ref.nanosec
 
 
 def test_hover_commands_at_45_hz_with_hover_thrust_and_full_status(flying: Any) -> None:
     r = flying
     # given the node is up but no pose has arrived: it says so and commands nothing
-    v = next_status(r, timeout=START, publishing="false")
+    v = r.status_where(publishing="false")
     assert v["estimate"] == "none yet"
     assert r.wrench.count() == 0
     # when poses of a vehicle hovering at the reference arrive at 100 Hz
     start_poses(r)
     n0 = r.wrench.count()
-    wait_until(lambda: r.wrench.count() >= n0 + 90, 5.0, "2 s of commands", r.proc)
-    got = r.wrench.since(n0)
-    # then commands arrive at 45 +- 2 Hz with T = m g within 5 %
-    rate = (len(got) - 1) / (got[-1][0] - got[0][0])
-    stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for _, m in got]
-    stamp_rate = (len(stamps) - 1) / (stamps[-1] - stamps[0])
-    print(f"command rate: {rate:.2f} Hz (arrivals), {stamp_rate:.2f} Hz (stamps)")
-    assert abs(rate - RATE) <= 2.0 and abs(stamp_rate - RATE) <= 2.0
-    thrust = [m.wrench.force.z for _, m in got]
+    r.advance(2.0)
+    got = [m for _, m in r.wrench.since(n0)]
+    # then commands come at 45 Hz of the node clock, one per tick, with T = m g within 5 %
+    stamps = [stamp_s(m) for m in got]
+    steps = {round(b - a, 6) for a, b in itertools.pairwise(stamps)}
+    print(f"command rate: {rate_of(stamps):.3f} Hz (sim time), periods {sorted(steps)} s")
+    assert len(got) == pytest.approx(2.0 * RATE, abs=1) and abs(rate_of(stamps) - RATE) <= 0.5
+    # (each a period rounded up to the 2 ms /clock grid: the timer fires at the first clock
+    # message at or after its due time)
+    assert steps <= {0.022, 0.024}
+    thrust = [m.wrench.force.z for m in got]
     assert all(abs(T - MASS * G) <= 0.05 * MASS * G for T in thrust)
-    assert all(m.header.frame_id == "base_link" for _, m in got)
+    assert all(m.header.frame_id == "base_link" for m in got)
     # the reference and the disturbance estimate go out with the same stamps
     ref = r.reference.last()
     assert ref.pose.position.z == pytest.approx(1.0) and ref.header.frame_id == "world"
-    assert r.disturbance.count() > 0
+    assert stamp_s(ref) == stamps[-1] and stamp_s(r.disturbance.last()) == stamps[-1]
     # and the status reports everything over the last second
-    v = next_status(r, publishing="true", estimate="valid")
-    assert abs(float(v["mocap_rate_hz"]) - 100.0) <= 10.0
+    v = r.status_where(publishing="true", estimate="valid")
+    assert abs(float(v["mocap_rate_hz"]) - 100.0) <= 1.0
     assert v["stale"] == "false" and v["controller"] == "nn" and v["law"] == "nn"
-    assert float(v["loop_period_mean_s"]) == pytest.approx(1.0 / RATE, rel=0.1)
-    assert float(v["loop_period_max_s"]) < 0.1
-    assert 0.0 < float(v["compute_time_mean_s"]) <= float(v["compute_time_max_s"]) < 1.0 / RATE
+    assert float(v["loop_period_mean_s"]) == pytest.approx(1.0 / RATE, abs=CLOCK_STEP / 4)
+    assert float(v["loop_period_max_s"]) <= 1.0 / RATE + CLOCK_STEP
+    # compute time is wall time (a loaded machine stretches it): measured, not bounded here
+    print(f"compute time per tick: mean {1e3 * float(v['compute_time_mean_s']):.3f} ms, max "
+          f"{1e3 * float(v['compute_time_max_s']):.3f} ms (wall, this machine)")
+    assert 0.0 < float(v["compute_time_mean_s"]) <= float(v["compute_time_max_s"])
     for key in ("rejected.nonfinite", "rejected.quat_norm", "rejected.out_of_order",
                 "rejected.duplicate", "rejected.outlier_position", "rejected.outlier_attitude",
                 "resets.gap", "resets.time_jump_back"):
         assert v[key] == "0"
+    assert int(v["poses_accepted"]) == r.poses_sent  # every pose sent was taken and used
     assert parse_list(v["theta_bounds"]) == [0.25, 0.25, 0.25]
     assert len(parse_list(v["theta_norms"])) == 3 and float(v["psi_bound"]) == 2.0
     assert v["adaptation_frozen"] == "false" and v["projection_active"] == "false"
@@ -151,11 +148,12 @@ def test_hover_commands_at_45_hz_with_hover_thrust_and_full_status(flying: Any) 
     # when the mocap stops: stale, then the failsafe holds with a descent command (which keeps
     # going out at the command rate)
     r.publish_poses = False
-    v = next_status(r, **{"stale": "true", "failsafe.mode": "hold"})
-    assert "HOLD" in r.status.last().status[0].message or v["failsafe.mode"] == "hold"
+    v = r.status_where(**{"stale": "true", "failsafe.mode": "hold"})
+    assert "HOLD" in r.status.last().status[0].message
     n1 = r.wrench.count()
-    wait_until(lambda: r.wrench.count() > n1 + 5, 2.0, "commands while stale", r.proc)
+    r.advance(0.5)
     hold = [m for _, m in r.wrench.since(n1)]
+    assert len(hold) == pytest.approx(0.5 * RATE, abs=1)
     assert all(0.9 * MASS * G < m.wrench.force.z < MASS * G for m in hold)
 
 
@@ -163,9 +161,11 @@ def test_rejected_poses_are_counted_per_reason(flying: Any) -> None:
     r = flying
     start_poses(r)
     r.pose_enu = (float("nan"), 0.0, 1.0)
-    v = wait_until(lambda: (s := r.status.last()) is not None
-                   and int(status_values(s)["rejected.nonfinite"]) >= 20
-                   and status_values(s), 3.0, "nonfinite rejections", r.proc)
+    n = r.poses_sent
+    r.advance(0.3)
+    v = r.status_where()
+    # every one of them (100 Hz for 0.3 s and until the status) counted as nonfinite
+    assert int(v["rejected.nonfinite"]) == r.poses_sent - n >= 30
     assert v["rejected.duplicate"] == "0"
 
 
@@ -206,7 +206,30 @@ BAD_FILES = [
 
 @pytest.mark.parametrize(("overrides", "name", "fragment"), BAD_FILES)
 def test_bad_params_file_exits_2_with_one_line_naming_the_parameter(
-        tmp_path: Path, overrides: dict[str, Any], name: str, fragment: str) -> None:
+        tmp_path: Path, capfd: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch,
+        overrides: dict[str, Any], name: str, fragment: str) -> None:
+    """The console script's ``main()`` in this process (the installed script: below)."""
+    from quadnn_ros.nodes.controller import main
+
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF")
+    params = write_params(tmp_path / "bad.yaml", overrides)
+    capfd.readouterr()
+    code = main(["controller", "--ros-args", "--params-file", str(params)])
+    out, err = capfd.readouterr()
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert code == 2, err
+    assert len(lines) == 1, err
+    assert f"'{name}'" in lines[0] and fragment in lines[0]
+    assert "Traceback" not in err + out
+
+
+@pytest.mark.skipif(not CONTROLLER_EXE.exists(), reason="controller script not installed")
+@pytest.mark.parametrize("case", ["wrong_type", "mixed_list"])
+def test_the_installed_script_refuses_a_bad_params_file_in_one_line(
+        tmp_path: Path, case: str) -> None:
+    """What ``ros2 run`` starts: rcl's parser (wrong_type) and the pre-check before it
+    (mixed_list), exit code 2 and one stderr line."""
+    overrides, name, fragment = next(p.values for p in BAD_FILES if p.id == case)
     params = write_params(tmp_path / "bad.yaml", overrides)
     res = run_controller_to_exit(params)
     lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
@@ -217,12 +240,9 @@ def test_bad_params_file_exits_2_with_one_line_naming_the_parameter(
 
 
 def test_shipped_params_file_alone_starts_with_node_defaults(tmp_path: Path) -> None:
-    domain = random_domain()
-    params = write_params(tmp_path / "shipped.yaml", node_params=False)
-    with rig(domain) as r, controller_process(params, domain) as proc:
-        r.proc = proc
+    with inprocess_node(tmp_path, node_params=False) as r:
         start_poses(r)
-        v = next_status(r, publishing="true")
+        v = r.status_where(publishing="true")
         assert v["reference"] == "hover" and v["controller"] == "nn"
 
 
@@ -234,7 +254,7 @@ def test_live_unstable_beta_is_refused_and_valid_changes_apply(flying: Any) -> N
     assert not res.successful
     assert "gains.beta" in res.reason and "beta^2 < lambda_min(K_p)" in res.reason
     n = r.wrench.count()
-    wait_until(lambda: r.wrench.count() > n + 10, 3.0, "commands after the refusal", r.proc)
+    r.until(lambda: r.wrench.count() > n + 10, 0.5, "commands after the refusal")
     assert get_param(r, "gains.beta") == 0.5
     # an int for a double is refused by the descriptor
     assert not set_param(r, "gains.beta", 1).successful
@@ -248,25 +268,26 @@ def test_live_unstable_beta_is_refused_and_valid_changes_apply(flying: Any) -> N
     res = set_param(r, "gains.K_p", [4.0, 4.0, 4.0])
     assert res.successful, res.reason
     assert list(get_param(r, "gains.K_p")) == [4.0, 4.0, 4.0]
-    v = next_status(r, publishing="true")
+    v = r.status_where(publishing="true")
     assert v["adaptive_resets"] == "0"
     # a structural change is accepted and resets it
     assert set_param(r, "network.n", 512).successful
-    v = next_status(r, adaptive_resets="1")
+    v = r.status_where(adaptive_resets="1")
     # a reference change rebuilds the trajectory (ENU z = 2 m up)
     assert set_param(r, "reference.position", [0.0, 0.0, -2.0]).successful
-    wait_until(lambda: r.reference.last().pose.position.z == pytest.approx(2.0), 2.0,
-               "the new reference", r.proc)
+    r.until(lambda: r.reference.last().pose.position.z == pytest.approx(2.0), 0.1,
+            "the new reference")
     # the law can be switched live (a structural change), and the command rate
     assert set_param(r, "controller", "gnn").successful
-    next_status(r, law="gnn", adaptive_resets="2")
+    r.status_where(law="gnn", adaptive_resets="2")
     assert not set_param(r, "controller", "pid").successful
     assert set_param(r, "control_rate", 90.0).successful
-    wait_until(lambda: (s := r.status.last()) is not None and abs(
-        float(status_values(s)["loop_period_mean_s"]) - 1.0 / 90.0) < 1e-3, 4.0,
-        "the 90 Hz loop period", r.proc)
+    r.until(lambda: (s := r.status.last()) is not None and abs(
+        float(status_values(s)["loop_period_mean_s"]) - 1.0 / 90.0) < 1e-3, 2.0,
+        "the 90 Hz loop period")
     n = r.wrench.count()
-    wait_until(lambda: r.wrench.count() > n + 10, 3.0, "commands after the changes", r.proc)
+    r.advance(1.0)
+    assert r.wrench.count() - n == pytest.approx(90, abs=1)  # 90 Hz of the node clock
 
 
 def test_set_adaptation_false_freezes_weights_and_reset_zeroes_them(flying: Any) -> None:
@@ -280,24 +301,24 @@ def test_set_adaptation_false_freezes_weights_and_reset_zeroes_them(flying: Any)
         s = r.status.last()
         return s is not None and max(parse_list(status_values(s)["theta_norms"])) > x
 
-    wait_until(lambda: norms_above(1e-4), 5.0, "adapting weights", r.proc)
+    r.until(lambda: norms_above(1e-4), 2.0, "adapting weights")
     # when adaptation is frozen: the norms stop changing over a second of status
     res = call_srv(r, r.adapt_client, SetBool.Request(data=False))
     assert res.success and "frozen" in res.message
-    first = next_status(r, adaptation_frozen="true")
-    later = [next_status(r) for _ in range(3)]
+    first = r.status_where(adaptation_frozen="true")
+    later = [r.status_where() for _ in range(3)]
     assert all(v["theta_norms"] == first["theta_norms"] for v in later)
     assert all(v["psi_norm"] == first["psi_norm"] for v in later)
     # when reset while frozen: the weights are zero and stay zero, commands continue
     res = call_srv(r, r.reset_client, Trigger.Request())
     assert res.success
-    v = next_status(r, theta_norms="[0, 0, 0]", publishing="true")
+    v = r.status_where(theta_norms="[0, 0, 0]", publishing="true")
     assert v["psi_norm"] == "0"
     n = r.wrench.count()
-    wait_until(lambda: r.wrench.count() > n + 5, 2.0, "commands after the reset", r.proc)
+    r.until(lambda: r.wrench.count() > n + 5, 0.5, "commands after the reset")
     # when unfrozen: the weights move again
     assert call_srv(r, r.adapt_client, SetBool.Request(data=True)).success
-    wait_until(lambda: norms_above(1e-4), 3.0, "adaptation running again", r.proc)
+    r.until(lambda: norms_above(1e-4), 2.0, "adaptation running again")
 
 
 @pytest.mark.parametrize("flying", [{"controller": "gnn"}, {"controller": "ia"}],
@@ -306,24 +327,25 @@ def test_other_laws_hover_at_hover_thrust(flying: Any) -> None:
     r = flying
     start_poses(r)
     n = r.wrench.count()
-    wait_until(lambda: r.wrench.count() >= n + 20, 3.0, "commands", r.proc)
-    assert all(abs(m.wrench.force.z - MASS * G) <= 0.05 * MASS * G
-               for _, m in r.wrench.since(n))
+    r.advance(0.5)
+    got = r.wrench.since(n)
+    assert len(got) >= 20
+    assert all(abs(m.wrench.force.z - MASS * G) <= 0.05 * MASS * G for _, m in got)
 
 
-def test_sim_time_drives_the_timer_and_the_command_stamps(tmp_path: Path) -> None:
-    domain = random_domain()
-    params = write_params(tmp_path / "sim.yaml")
-    with rig(domain, sim_clock=True) as r, controller_process(
-            params, domain, ("-p", "use_sim_time:=true")) as proc:
-        r.proc = proc
-        start_poses(r)
-        n = r.wrench.count()
-        wait_until(lambda: r.wrench.count() >= n + 30, 5.0, "commands on sim time", proc)
-        got = [m for _, m in r.wrench.since(n)]
-        stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec for m in got]
-        # stamps are the sim clock (started at 1 s), spaced by the 45 Hz period of sim time
-        assert all(0.5 < t < r.sim_time_ns * 1e-9 + 1e-6 for t in stamps)
-        mean_step = (stamps[-1] - stamps[0]) / (len(stamps) - 1)
-        assert mean_step == pytest.approx(1.0 / RATE, abs=0.003)
-        assert not any(math.isnan(m.wrench.force.z) for m in got)
+def test_sim_time_drives_the_timer_and_the_command_stamps(flying: Any) -> None:
+    r = flying
+    start_poses(r)
+    n = r.wrench.count()
+    r.advance(1.0)
+    got = [(t_ns, m) for t_ns, m in r.wrench.since(n)]
+    # each command is stamped with the /clock time the tick ran at (the sim clock, started at
+    # 1 s, in 2 ms steps), never a wall time, and the ticks are 45 Hz of sim time
+    step_ns = r.clock_step_ns
+    stamps_ns = [m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec for _, m in got]
+    assert all(s == t_ns for s, (t_ns, _) in zip(stamps_ns, got, strict=True))
+    assert all((s - 1_000_000_000) % step_ns == 0 for s in stamps_ns)
+    assert len(got) == pytest.approx(RATE, abs=1)
+    mean_step = (stamps_ns[-1] - stamps_ns[0]) * 1e-9 / (len(stamps_ns) - 1)
+    assert mean_step == pytest.approx(1.0 / RATE, abs=step_ns * 1e-9 / len(stamps_ns) + 1e-9)
+    assert not any(m.wrench.force.z != m.wrench.force.z for _, m in got)  # no NaN
