@@ -1,22 +1,18 @@
 """The controller node when things go wrong: stale mocap, bad poses, clock jumps, saturation,
-absurd states and a pose flood, over real DDS.
+absurd states and a pose burst.
 
-The node runs as a subprocess (see :mod:`ros_helpers_controller`). The failsafe tests run it on
-``use_sim_time`` with the rig as the ``/clock``: poses are published from the clock callback and
-stamped with sim time, and every time asserted is the node's own sim-time record (the
-``failsafe.*`` status fields, the command stamps), so the outcome does not depend on wall timing.
-The flood runs on wall time, where load matters.
+The node runs in the test process on a sim clock the test steps (:mod:`ros_inprocess`): poses
+are published right after each clock message and stamped with sim time, and every time asserted
+is the node's own sim-time record (the ``failsafe.*`` status fields, the command stamps), so the
+outcome does not depend on the machine's speed or load. A flood over DDS from another process
+on the wall clock measures the machine as much as the node: ``bench/bench_controller_load.py``.
 """
 
 from __future__ import annotations
 
 import itertools
-import json
 import math
 import re
-import subprocess
-import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -25,90 +21,68 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from ros_helpers_controller import (  # noqa: E402
-    CONTROLLER_EXE,
-    REPO,
-    controller_process,
-    parse_list,
-    random_domain,
-    rig,
-    ros_env,
-    status_values,
-    status_where,
-    wait_until,
-    write_params,
-)
+from ros_helpers_controller import parse_list, status_values  # noqa: E402
+from ros_inprocess import InProcessRig, inprocess_node, stamp_s  # noqa: E402
 
-pytestmark = [
-    pytest.mark.ros,
-    pytest.mark.skipif(not CONTROLLER_EXE.exists(), reason="controller script not installed"),
-]
+pytestmark = pytest.mark.ros
 
 MASS, G = 0.247, 9.81
 HOVER = MASS * G
 TICK = 1.0 / 45.0
 CLOCK_STEP = 0.002  # s of sim time per /clock message
-START = 15.0  # s wall, process start + discovery
 STALE, DISARM, RECOVER = 0.1, 2.0, 3  # the failsafe defaults
-FLOODER = REPO / "bench" / "bench_controller_load.py"
 SLACK = 2 * CLOCK_STEP  # a tick reads the clock of the message that fired it
 EPS = 1e-6  # an age equal to the timeout up to rounding (4.6e9 ns * 1e-9 - 4.5 > 0.1) is stale
 
 
-def stamp_s(msg: Any) -> float:
-    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
-
-
 @pytest.fixture
-def sim_node(tmp_path: Path, request: pytest.FixtureRequest) -> Iterator[Any]:
-    """The node on sim time driven by the rig's /clock, the rig streaming 100 Hz poses."""
+def sim_node(tmp_path: Path, request: pytest.FixtureRequest,
+             capfd: pytest.CaptureFixture[str]) -> Iterator[Any]:
+    """The node on sim time, the peer streaming 100 Hz poses once started; ``r.log()`` is
+    what the node has logged so far (stderr)."""
     overrides = getattr(request, "param", None) or {}
-    domain = random_domain()
-    params = write_params(tmp_path / "controller.yaml", overrides)
-    with rig(domain, sim_clock=True, clock_step=CLOCK_STEP) as r, controller_process(
-            params, domain, ("-p", "use_sim_time:=true")) as proc:
-        r.proc = proc
-        r.log_path = params.with_suffix(".log")
+    with inprocess_node(tmp_path, overrides, clock_step=CLOCK_STEP) as r:
+        text: list[str] = []
+
+        def log() -> str:
+            text.append(capfd.readouterr().err)
+            return "".join(text)
+
+        r.log = log
         yield r
 
 
-def fly(r: Any, pose_enu: tuple[float, float, float] = (0.0, 0.0, 1.0)) -> None:
+def fly(r: InProcessRig, pose_enu: tuple[float, float, float] = (0.0, 0.0, 1.0)) -> None:
     r.pose_enu = pose_enu
     r.publish_poses = True
     n = r.wrench.count()
-    wait_until(lambda: r.wrench.count() > n + 5, START, "wrench commands", r.proc)
+    r.until(lambda: r.wrench.count() > n + 5, 1.0, "wrench commands")
 
 
-def steady(r: Any, pose_enu: tuple[float, float, float] = (0.0, 0.0, 1.0)) -> dict[str, str]:
-    """Fly, let 0.3 s of sim time pass, and return a NOMINAL status as the baseline (poses can
-    be lost while DDS discovery settles, so the counters need not start at zero)."""
+def steady(r: InProcessRig, pose_enu: tuple[float, float, float] = (0.0, 0.0, 1.0)
+           ) -> dict[str, str]:
+    """Fly, let 0.3 s of sim time pass, and return a NOMINAL status as the baseline."""
     fly(r, pose_enu)
-    wait_sim(r, 0.3)
-    return status_where(r, **{"failsafe.mode": "nominal", "estimate": "valid"})
+    r.advance(0.3)
+    return r.status_where(**{"failsafe.mode": "nominal", "estimate": "valid"})
 
 
-def wait_sim(r: Any, seconds: float) -> None:
-    """Let ``seconds`` of sim time pass (wall deadline: 4x plus a margin)."""
-    end = r.sim_time_ns + round(seconds * 1e9)
-    wait_until(lambda: r.sim_time_ns >= end, 4.0 * seconds + 5.0, f"{seconds} s of sim time")
-
-
-def stop_poses(r: Any) -> float:
+def stop_poses(r: InProcessRig) -> float:
     """Stop the stream; the stamp (s) of the last pose sent."""
     r.publish_poses = False
-    wait_sim(r, 0.02)  # a callback in flight has finished
+    assert r.last_pose_stamp_ns is not None
     return r.last_pose_stamp_ns * 1e-9
 
 
-def wrenches_after(r: Any, t: float) -> list[Any]:
+def wrenches_after(r: InProcessRig, t: float) -> list[Any]:
     return [m for _, m in r.wrench.since(0) if stamp_s(m) >= t - 1e-9]
 
 
-def call_reset(r: Any) -> Any:
+def call_reset(r: InProcessRig) -> Any:
     from std_srvs.srv import Trigger
 
-    wait_until(r.reset_client.service_is_ready, START, "~/reset", r.proc)
-    return r.call(r.reset_client.call_async(Trigger.Request()), 5.0, "~/reset")
+    assert r.reset_client.service_is_ready()
+    return r.call(r.reset_client.call_async(Trigger.Request()), "~/reset")
 
 
 def test_stale_mocap_holds_within_a_tick_then_disarms_and_stays_disarmed_until_reset(
@@ -119,14 +93,14 @@ def test_stale_mocap_holds_within_a_tick_then_disarms_and_stays_disarmed_until_r
     assert hover == pytest.approx(HOVER, rel=0.02)
     # when the poses stop
     t_last = stop_poses(r)
-    v = status_where(r, **{"failsafe.mode": "hold"})
+    v = r.status_where(**{"failsafe.mode": "hold"})
     t_hold = float(v["failsafe.last_transition_s"])
     # then HOLD within one tick of the stale timeout, in sim time
     assert STALE - EPS <= t_hold - t_last <= STALE + TICK + SLACK, (t_last, t_hold)
     assert "nominal->hold" in v["failsafe.last_transition"] and v["adaptation_frozen"] == "true"
     assert r.status.last().status[0].level == b"\x01"  # WARN
     # and a gentle descent: below hover thrust, zero torque
-    wait_sim(r, 0.2)
+    r.advance(0.2)
     hold = wrenches_after(r, t_hold)
     assert len(hold) >= 5
     for m in hold:
@@ -138,27 +112,27 @@ def test_stale_mocap_holds_within_a_tick_then_disarms_and_stays_disarmed_until_r
         t = m.wrench.torque
         assert max(abs(t.x), abs(t.y), abs(t.z)) <= 1e-6
     # when the pose age passes disarm_timeout: DISARMED within a tick, zero thrust
-    v = status_where(r, timeout=15.0, **{"failsafe.mode": "disarmed"})
+    v = r.status_where(3.0, **{"failsafe.mode": "disarmed"})
     t_dis = float(v["failsafe.last_transition_s"])
     assert DISARM - EPS <= t_dis - t_last <= DISARM + TICK + SLACK, (t_last, t_dis)
     assert r.status.last().status[0].level == b"\x02"  # ERROR
-    wait_sim(r, 0.1)
+    r.advance(0.1)
     assert all(m.wrench.force.z == 0.0 for m in wrenches_after(r, t_dis))
     # when the poses come back: still DISARMED (only ~/reset ends it), still zero thrust
     t_back = r.sim_time_ns * 1e-9
     r.publish_poses = True
-    wait_sim(r, 0.5)
-    v = status_where(r, **{"failsafe.mode": "disarmed", "stale": "false"})
+    r.advance(0.5)
+    v = r.status_where(**{"failsafe.mode": "disarmed", "stale": "false"})
     assert int(v["failsafe.transitions"]) == int(base["failsafe.transitions"]) + 2
     after = wrenches_after(r, t_back)
     assert len(after) >= 10 and all(m.wrench.force.z == 0.0 for m in after)
     # when the operator resets: NOMINAL again, the law flies at hover thrust
     res = call_reset(r)
     assert res.success and "was disarmed" in res.message
-    v = status_where(r, **{"failsafe.mode": "nominal", "publishing": "true"})
+    v = r.status_where(**{"failsafe.mode": "nominal", "publishing": "true"})
     assert "disarmed->nominal (reset)" in v["failsafe.recent"]
     t_reset = r.sim_time_ns * 1e-9
-    wait_sim(r, 0.2)
+    r.advance(0.2)
     flying = wrenches_after(r, t_reset)
     assert flying and all(m.wrench.force.z == pytest.approx(HOVER, rel=0.05) for m in flying)
 
@@ -169,9 +143,9 @@ def test_a_300ms_gap_holds_then_recovers_after_recover_frames(sim_node: Any) -> 
     n_tr = int(base["failsafe.transitions"])
     # when the mocap drops out for 300 ms
     t_last = stop_poses(r)
-    wait_until(lambda: r.sim_time_ns * 1e-9 >= t_last + 0.3, 5.0, "the 300 ms gap")
+    r.until(lambda: r.sim_time_ns * 1e-9 >= t_last + 0.3, 1.0, "the 300 ms gap")
     r.publish_poses = True
-    v = status_where(r, **{"failsafe.mode": "nominal", "failsafe.transitions": str(n_tr + 2)})
+    v = r.status_where(**{"failsafe.mode": "nominal", "failsafe.transitions": str(n_tr + 2)})
     # then HOLD within a tick of the stale timeout and NOMINAL after 3 fresh poses at 100 Hz
     (t_hold, _), (t_nom, reason) = [
         (float(part.split(" s ")[0]), part) for part in v["failsafe.recent"].split("; ")[-2:]]
@@ -184,7 +158,7 @@ def test_a_300ms_gap_holds_then_recovers_after_recover_frames(sim_node: Any) -> 
     assert fresh is not None and RECOVER <= int(fresh.group(1)) <= RECOVER + 2, reason
     assert int(v["resets.gap"]) == int(base["resets.gap"]) + 1  # differencing restarted
     # and the law flies again (not the descent)
-    wait_sim(r, 0.1)
+    r.advance(0.1)
     assert all(m.wrench.force.z == pytest.approx(HOVER, rel=0.05)
                for m in wrenches_after(r, t_nom + TICK))
 
@@ -206,23 +180,19 @@ def test_malformed_poses_are_rejected_and_counted_with_their_reason(sim_node: An
     ]
     for _, kwargs in bad:  # one per pose instant, after that instant's good pose
         r.inject(**kwargs)
-        wait_sim(r, 0.03)
+        r.advance(0.03)
     key = {reason: f"rejected.{reason}" for reason, _ in bad}
     want = {key[reason]: str(int(base[key[reason]]) + sum(1 for k, _ in bad if k == reason))
             for reason, _ in bad}
-    v = status_where(r, **want, **{"failsafe.mode": "nominal"})
+    v = r.status_where(**want, **{"failsafe.mode": "nominal"})
     for unchanged in ("rejected.outlier_attitude", "resets.gap", "resets.time_jump_back",
                       "failsafe.transitions"):
         assert v[unchanged] == base[unchanged]
     # nothing bad left the node: every command finite and at hover thrust
     assert all(m.wrench.force.z == pytest.approx(HOVER, rel=0.05) for _, m in r.wrench.since(n0))
     # and each reason was logged with the offending value
-    def logged() -> bool:
-        text = r.log_path.read_text()
-        return all(f"({k})" in text for k, _ in bad) and "from the node clock" in text
-
-    wait_until(logged, 5.0, "one log line per reason")
-    text = r.log_path.read_text()
+    text = r.log()
+    assert all(f"({k})" in text for k, _ in bad) and "from the node clock" in text, text
     assert "q_xyzw norm 1.5" in text and "p[0] = nan" in text
 
 
@@ -232,13 +202,13 @@ def test_a_backwards_clock_jump_resets_the_estimator_and_the_reference(sim_node:
     t_before, n_jump = r.sim_time_ns * 1e-9, r.wrench.count()
     # when the sim restarts at 0.1 s (a bag loop does the same)
     r.jump_clock(100_000_000)
-    v = status_where(r, **{"resets.clock_jump_back": "1", "estimate": "valid",
+    v = r.status_where(**{"resets.clock_jump_back": "1", "estimate": "valid",
                            "failsafe.mode": "nominal"})
     # then the node says so and keeps flying on the new time line
-    wait_until(lambda: "node clock jumped back" in r.log_path.read_text(), 5.0, "the log line")
+    assert "node clock jumped back" in r.log()
     assert v["resets.time_jump_back"] == base["resets.time_jump_back"]
     assert v["failsafe.transitions"] == base["failsafe.transitions"]
-    wait_sim(r, 0.3)
+    r.advance(0.3)
     later = [m for _, m in r.wrench.since(n_jump) if stamp_s(m) < t_before - 0.5]
     assert len(later) >= 10
     assert all(m.wrench.force.z == pytest.approx(HOVER, rel=0.05) for m in later)
@@ -250,8 +220,8 @@ def test_saturated_commands_are_clamped_and_do_not_wind_up_the_weights(sim_node:
     r = sim_node
     # given a thrust limit below the hover thrust and a vehicle 0.3 m off the reference
     fly(r, (0.3, 0.0, 1.0))
-    wait_sim(r, 1.0)
-    v = status_where(r, **{"estimate": "valid"})
+    r.advance(1.0)
+    v = r.status_where(**{"estimate": "valid"})
     # then every command is clamped, counted, and the adaptive laws do not move
     assert all(m.wrench.force.z == 2.0 for _, m in r.wrench.since(0))
     ticks = int(v["saturation.ticks"])
@@ -261,77 +231,92 @@ def test_saturated_commands_are_clamped_and_do_not_wind_up_the_weights(sim_node:
     # when the limit is raised live: no saturation, the weights adapt again
     from rclpy.parameter import Parameter
 
-    wait_until(r.params.services_are_ready, START, "parameter services", r.proc)
-    res = r.call(r.params.set_parameters([Parameter("limits.thrust_max", value=5.0)]), 5.0,
+    res = r.call(r.params.set_parameters([Parameter("limits.thrust_max", value=5.0)]),
                  "set limits.thrust_max")
     assert res.results[0].successful
-    wait_until(lambda: max(parse_list(status_values(r.status.last())["theta_norms"])) > 1e-4,
-               10.0, "adaptation after the limit was raised", r.proc)
+    r.until(lambda: max(parse_list(status_values(r.status.last())["theta_norms"])) > 1e-4,
+            2.0, "adaptation after the limit was raised")
 
 
 def test_an_absurd_first_pose_never_lets_a_nonfinite_command_out(sim_node: Any) -> None:
     r = sim_node
     # given a first pose 1e300 m away (the first sample after a reset cannot be gated)
-    wait_until(lambda: r.status.count() > 0 and r.pose_pub.get_subscription_count() > 0,
-               START, "the node", r.proc)
+    r.until(lambda: r.status.count() > 0, 1.0, "the node's first status")
+    assert r.pose_pub.get_subscription_count() == 1
     r.inject(pos=(1e300, 0.0, 1.0))
-    status_where(r, poses_accepted="1")
+    r.status_where(poses_accepted="1")
     fly(r)
     # then the law's answer to it is clamped (or, were it not finite, replaced), reported,
     # and flight resumes on the good poses
-    wait_until(lambda: (s := r.status.last()) is not None
-               and (int(status_values(s)["guard.substituted_commands"])
-                    + int(status_values(s)["saturation.ticks"])) >= 1,
-               10.0, "a clamped or substituted command", r.proc)
-    status_where(r, timeout=10.0, **{"failsafe.mode": "nominal", "estimate": "valid"})
-    wait_sim(r, 0.3)
+    r.until(lambda: (s := r.status.last()) is not None
+            and (int(status_values(s)["guard.substituted_commands"])
+                 + int(status_values(s)["saturation.ticks"])) >= 1,
+            2.0, "a clamped or substituted command")
+    r.status_where(3.0, **{"failsafe.mode": "nominal", "estimate": "valid"})
+    r.advance(0.3)
     cmds = [m for _, m in r.wrench.since(0)]
     for m in cmds:
         w = m.wrench
         assert all(math.isfinite(x) for x in (w.force.z, w.torque.x, w.torque.y, w.torque.z))
         assert 0.0 <= w.force.z <= 5.452
     assert cmds[-1].wrench.force.z == pytest.approx(HOVER, rel=0.05)
-    log = r.log_path.read_text()
+    log = r.log()
     assert "command replaced" in log or "command saturated" in log
 
 
-def test_a_1khz_pose_flood_with_a_burst_keeps_45_hz_commands(tmp_path: Path) -> None:
-    """Wall time: the node's own clock; the flooder of bench/bench_controller_load.py in its
-    own process sends 1 kHz for 5 s with one 10,000-pose burst 2 s in."""
-    domain = random_domain()
-    params = write_params(tmp_path / "flood.yaml")
-    flood_cmd = [sys.executable, str(FLOODER), "--flood-child", "--rate", "1000", "--burst",
-                 "10000", "--burst-first", "2", "--duration", "5"]
-    with rig(domain) as r, controller_process(params, domain) as proc:
-        r.proc = proc
-        fly(r)  # the rig's 100 Hz stream until the node commands
-        flooder = subprocess.Popen(flood_cmd, env=ros_env(domain), stdout=subprocess.PIPE,
-                                   text=True)
-        try:
-            assert flooder.stdout is not None
-            assert flooder.stdout.readline().strip() == "flooding"
-            r.publish_poses = False
-            n0, s0, w0 = r.wrench.count(), r.status.count(), time.monotonic()
-            out, _ = flooder.communicate(timeout=20.0)
-            got = r.wrench.since(n0)
-            during = [status_values(m) for t, m in r.status.since(s0) if t < w0 + 4.8]
-        finally:
-            if flooder.poll() is None:
-                flooder.kill()
-                flooder.wait()
-    flood = json.loads(out.splitlines()[-1])
-    arrivals = [t for t, _ in got]
-    stamps = [stamp_s(m) for _, m in got]
-    rate = (len(got) - 1) / (arrivals[-1] - arrivals[0])
-    stamp_rate = (len(stamps) - 1) / (stamps[-1] - stamps[0])
-    gaps = [b - a for a, b in itertools.pairwise(stamps)]
-    print(f"flood {flood['stream_rate_hz']:.0f} Hz + {flood['bursts']} burst: commands "
-          f"{rate:.2f} Hz (arrivals), {stamp_rate:.2f} Hz (stamps), largest stamp gap "
-          f"{max(gaps) * 1e3:.1f} ms, node mocap rate "
-          f"{', '.join(v['mocap_rate_hz'] for v in during)} Hz")
-    assert flood["stream_rate_hz"] > 900.0 and flood["bursts"] == 1
-    assert abs(rate - 45.0) <= 1.0 and abs(stamp_rate - 45.0) <= 1.0
-    assert max(gaps) < 4 * TICK  # no stall (an unbounded event queue stalls ~0.4 s here)
-    assert len(during) >= 8
-    assert all(v["failsafe.mode"] == "nominal" for v in during)
-    assert all(float(v["mocap_rate_hz"]) > 500.0 for v in during[2:])  # it took the poses
+@pytest.mark.parametrize("burst_span", [0.25, 0.001], ids=["over_250ms", "within_1ms"])
+def test_a_10000_pose_burst_in_a_1khz_stream_keeps_45_hz_commands_on_fresh_poses(
+        tmp_path: Path, burst_span: float) -> None:
+    """1 kHz of poses on the sim clock (1 ms steps) and, 0.2 s in, 10,000 poses in place of
+    the stream, stamped as they are sent (as bench/bench_controller_load.py's flooder stamps
+    them: spread over 0.25 s, about how long its burst takes to publish on an idle machine, or
+    all within one clock step)."""
+    burst, step_ns = 10_000, 1_000_000
+    with inprocess_node(tmp_path, clock_step=0.001, pose_rate=1000.0) as r:
+        fly(r)
+        base = r.status_where(**{"failsafe.mode": "nominal", "estimate": "valid"})
+        n0, k0, sent0 = r.wrench.count(), r.tick.count(), r.poses_sent
+        taken = 0  # what the node's keep-last-10 subscription holds at each spin
+        r.advance(0.2)
+        taken += r.poses_sent - sent0
+        # the burst: the stream pauses while it is sent (one source), per clock step the
+        # poses sent during that millisecond, stamped up to the step's time
+        r.publish_poses = False
+        steps = max(1, round(burst_span * 1e9 / step_ns))
+        per = burst // steps
+        for _ in range(steps):
+            t_prev = r.sim_time_ns
+            for k in range(1, per + 1):
+                r.inject(stamp_ns=t_prev + k * step_ns // per)
+            r.step()
+            taken += min(per, 10)
+        r.publish_poses = True
+        sent1 = r.poses_sent
+        r.advance(0.3)
+        v = r.status_where(1.0)  # (it counts the pose of the step it was published in)
+        taken += r.poses_sent - sent1
+        cmds = [m for _, m in r.wrench.since(n0)]
+        used = [m for _, m in r.tick.since(k0)]
+    stamps = [stamp_s(m) for m in cmds]
+    periods = {round(b - a, 6) for a, b in itertools.pairwise(stamps)}
+    span = stamps[-1] - stamps[0]
+    accepted = int(v["poses_accepted"]) - int(base["poses_accepted"])
+    rejected = {k: int(v[k]) - int(base[k]) for k in v if k.startswith(("rejected.", "resets."))}
+    print(f"\nburst of {burst} over {burst_span:g} s: {len(cmds)} commands in {span:.3f} s of "
+          f"sim time ({(len(cmds) - 1) / span:.2f} Hz), periods {sorted(periods)} s; the node "
+          f"took {taken} poses: {accepted} used, {rejected['rejected.duplicate']} duplicates; "
+          f"mocap rate {v['mocap_rate_hz']} Hz")
+    # then a command at every 45 Hz tick of the node clock (its period rounded up to the 1 ms
+    # clock grid), none missed during the burst
+    assert periods <= {0.022, 0.023} and abs((len(cmds) - 1) / span - 45.0) <= 0.5
+    # each computed on a pose at most one clock step old: the tick took the newest frame
+    ages = [stamp_s(c) - (u.time_ref.sec + 1e-9 * u.time_ref.nanosec)
+            for c, u in zip(cmds, used, strict=True)]
+    assert max(ages) <= 0.001 + 1e-9, max(ages)
+    # and never a HOLD: the failsafe saw fresh poses all along
+    assert v["failsafe.mode"] == "nominal" and v["failsafe.transitions"] == "0"
+    # every pose the bounded queue let through was taken and counted: used, or a duplicate
+    # of one (the burst's stamps are closer than estimator.min_dt), nothing else
+    assert accepted + rejected["rejected.duplicate"] == taken
+    assert all(n == 0 for k, n in rejected.items() if k != "rejected.duplicate"), rejected
+    assert rejected["rejected.duplicate"] > 0
