@@ -8,7 +8,7 @@ steady-state window unless its name says otherwise.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -144,11 +144,12 @@ def metrics_of(log: SimLog, scenario_metrics: dict[str, Any] | None = None) -> d
     m["status"] = log.status.value
     m.update({k: v for k, v in log.meta.items() if k in ("scenario", "seed", "controller")})
     m["rejections"] = log.meta.get("estimator_rejections", {})
-    transitions = log.meta.get("failsafe_transitions", [])
+    # (time s, from, to, reason) per transition, as simulate() records them in the log's meta
+    transitions = cast(list[Any], log.meta.get("failsafe_transitions", []))
     m["failsafe_transitions"] = transitions
     holds = [tr[0] for tr in transitions if tr[2] == "hold"]
     m["failsafe_at_s"] = holds[0] if holds else None
-    t_fault = log.meta.get("first_fault_s")
+    t_fault = cast("float | None", log.meta.get("first_fault_s"))
     after = log.t >= float(t_fault) if t_fault is not None else np.zeros(len(log.t), dtype=bool)
     m["max_err_after_fault_m"] = float(log.error_norm[after].max()) if after.any() else None
     return m
