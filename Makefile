@@ -15,6 +15,8 @@ PYTHON      ?= $(shell command -v python3.11 2>/dev/null || command -v python3 2
 
 OUT         ?= out/run
 PYTEST_ARGS ?=
+# pytest workers (pytest-xdist): one per core; PYTEST_JOBS=0 runs the suite in this process.
+PYTEST_JOBS ?= auto
 
 .PHONY: venv test lint typecheck pytest run bench golden clean distclean
 
@@ -43,7 +45,7 @@ typecheck: $(STAMP)
 	$(VENV_BIN)/mypy quadnn_core msg_bridge
 
 pytest: $(STAMP)
-	$(VENV_BIN)/pytest $(PYTEST_ARGS)
+	$(VENV_BIN)/pytest -n $(PYTEST_JOBS) --dist loadfile $(PYTEST_ARGS)
 
 run: $(STAMP)
 	$(VENV_PY) -m quadnn_ros.closed_loop --scenario clelia_mass --duration 60 --out "$(OUT)"

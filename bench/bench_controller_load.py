@@ -80,10 +80,15 @@ def flood_main(args: argparse.Namespace) -> int:
     msg.pose.position.z = 1.0
     msg.pose.orientation.w = 1.0
 
+    gap = {"last": None, "max": 0}  # the largest interval between two sends, ns
+
     def send() -> None:
         t = clock.now().nanoseconds
         msg.header.stamp = Time(sec=t // 1_000_000_000, nanosec=t % 1_000_000_000)
         pub.publish(msg)
+        if gap["last"] is not None:
+            gap["max"] = max(gap["max"], t - gap["last"])
+        gap["last"] = t
 
     deadline = time.monotonic() + 10.0
     while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
@@ -118,7 +123,10 @@ def flood_main(args: argparse.Namespace) -> int:
         elapsed = time.perf_counter() - t0
         print(json.dumps({"sent": sent, "bursts": bursts, "elapsed_s": elapsed,
                           "stream_rate_hz": (sent - bursts * args.burst) / elapsed,
-                          "burst_publish_s": burst_s, "burst_at_s": burst_at}), flush=True)
+                          "burst_publish_s": burst_s, "burst_at_s": burst_at,
+                          # a sender held up longer than failsafe.stale_timeout (0.1 s) is a
+                          # real mocap outage for the node: its HOLD is then correct
+                          "largest_send_gap_ms": gap["max"] * 1e-6}), flush=True)
         node.destroy_node()
         rclpy.try_shutdown()
     return 0
@@ -282,7 +290,8 @@ def run(args: argparse.Namespace) -> int:
         "node_status": {k: status.get(k) for k in (
             "mocap_rate_hz", "poses_accepted", "rejected.duplicate", "loop_period_mean_s",
             "loop_period_max_s", "compute_time_mean_s", "compute_time_max_s",
-            "failsafe.mode", "failsafe.transitions", "commands_published")},
+            "failsafe.mode", "failsafe.transitions", "failsafe.recent",
+            "commands_published")},
         "rss_samples": rss,
     }
     ok_rate = all(abs(x - RATE) <= 1.0 for x in r["window_rates_hz"]) and abs(
@@ -292,7 +301,8 @@ def run(args: argparse.Namespace) -> int:
     publish_s = ", ".join(f"{b:.2f}" for b in flood.get("burst_publish_s", []))
     print(f"flood: {flood.get('stream_rate_hz', 0):.0f} Hz stream, {flood.get('bursts', 0)} "
           f"bursts of {args.burst} ({publish_s} s to publish), {flood.get('sent', 0)} poses in "
-          f"{flood.get('elapsed_s', 0):.1f} s")
+          f"{flood.get('elapsed_s', 0):.1f} s; the flooder's longest pause between two poses "
+          f"{flood.get('largest_send_gap_ms', float('nan')):.1f} ms")
     print(f"commands: {r['rate_stamps_hz']:.3f} Hz (stamps), {r['rate_arrivals_hz']:.3f} Hz "
           f"(arrivals); per {args.window:g} s window: "
           f"{', '.join(f'{x:.2f}' for x in r['window_rates_hz'])}; largest stamp gap "

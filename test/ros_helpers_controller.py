@@ -115,7 +115,13 @@ def write_params(path: Path, overrides: Mapping[str, Any] | None = None, *,
 
 
 def random_domain() -> int:
-    return random.SystemRandom().randint(100, 200)
+    """A random ``ROS_DOMAIN_ID`` in 100-200, from this pytest-xdist worker's own share of that
+    range (``make test`` runs a worker per core): two tests running at once never meet."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw")
+    k = int(worker) if worker.isdigit() else 0
+    n = max(1, int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")))
+    lo, hi = 100 + k * 101 // n, 100 + (k + 1) * 101 // n - 1
+    return random.SystemRandom().randint(lo, max(lo, hi))
 
 
 def ros_env(domain: int) -> dict[str, str]:

@@ -78,10 +78,18 @@ class InProcessRig:
         from quadnn_ros.nodes.controller import ControllerNode
 
         self._rclpy = rclpy
-        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "OFF"  # this process only
-        rclpy.init(args=["controller", "--ros-args", "--params-file", str(params),
-                         "-p", "use_sim_time:=true", *extra_args],
-                   domain_id=random.SystemRandom().randint(100, 200))
+        # discovery off for this context only (read at init; other tests' peers need theirs)
+        saved = os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE")
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "OFF"
+        try:
+            rclpy.init(args=["controller", "--ros-args", "--params-file", str(params),
+                             "-p", "use_sim_time:=true", *extra_args],
+                       domain_id=random.SystemRandom().randint(100, 200))
+        finally:
+            if saved is None:
+                del os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]
+            else:
+                os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = saved
         self.node: Any = None
         try:
             self.node = ControllerNode()

@@ -492,17 +492,19 @@ def test_a_real_time_flight_replays_exactly(tmp_path: Path, trigger: str) -> Non
     """The sim in real time (wall-paced, frames when they are due), the controller on either
     schedule: the bag's /quadnn/tick says which poses each command had, so --check is exact
     (bit-identical on the machine that flew it) here too, not only for lockstep bags."""
-    import random
     import signal
 
     from quadnn_ros.closed_loop import LoopFiles, node_command, ros_env, write_params_files
     from quadnn_tools.params_files import load_scenario, resolve_run
     from quadnn_tools.replay import check_bag
 
-    run = resolve_run(load_scenario("clelia_mass"), sim_overrides={"duration": 5.0})
+    # 3 s: 135 commands, each recomputed exactly, are as much proof as more of them
+    run = resolve_run(load_scenario("clelia_mass"), sim_overrides={"duration": 3.0})
     files = LoopFiles(tmp_path)
     write_params_files(run, files, controller="nn", seed=0)
-    env = ros_env(random.SystemRandom().randint(100, 200))
+    from ros_helpers_controller import random_domain
+
+    env = ros_env(random_domain())
     extra = {"controller": ["-p", f"trigger:={trigger}"], "sim": ["-p", "mode:=realtime"]}
     procs: dict[str, subprocess.Popen[bytes]] = {}
     try:
@@ -522,6 +524,6 @@ def test_a_real_time_flight_replays_exactly(tmp_path: Path, trigger: str) -> Non
                 p.wait()
     report = check_bag(files.bag)
     print("\n" + report.text())
-    assert report.ok and report.compared > 180, report.text()  # about 45 Hz for 5 s
+    assert report.ok and report.compared > 100, report.text()  # about 45 Hz for 3 s
     # recorded and replayed on this machine: bit-identical, not merely within tolerance
     assert max(report.max_abs_diff.values()) == 0.0, report.max_abs_diff

@@ -107,9 +107,11 @@ def run_and_compare(cases: list[Case]) -> list[SimLog]:
     return logs
 
 
-def test_mixed_batch_equals_sequential_runs_over_10_s() -> None:
-    """Different seeds, h_p/h_v, n, nn/nn_off/ia and wind on/off in one batch, 10 s each."""
-    sim = {"duration": 10.0}
+def test_mixed_batch_equals_sequential_runs_over_5_s() -> None:
+    """Different seeds, h_p/h_v, n, nn/nn_off/ia and wind on/off in one batch, 5 s each (5,000
+    steps of each: equality to 1e-9 at every logged step does not need more; the README's 60 s
+    comparison is bench/bench_batch.py's)."""
+    sim = {"duration": 5.0}
     cases = [
         Case("nn", sim=sim, seed=0),
         Case("nn", ctrl={"network": {"h_p": 1.0, "h_v": 0.5}}, sim=sim, seed=1),
@@ -119,7 +121,7 @@ def test_mixed_batch_equals_sequential_runs_over_10_s() -> None:
         Case("ia", sim=sim, seed=4),
     ]
     logs = run_and_compare(cases)
-    assert all(lg.status is ExitStatus.COMPLETED and len(lg.t) == 10_000 for lg in logs)
+    assert all(lg.status is ExitStatus.COMPLETED and len(lg.t) == 5_000 for lg in logs)
     # the runs really differ: the seeds draw different wind, the gains fly differently
     assert float(np.max(np.abs(logs[0].p - logs[1].p))) > 1e-3
 

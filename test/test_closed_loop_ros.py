@@ -11,15 +11,16 @@ from __future__ import annotations
 import ast
 import json
 import os
-import random
 import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
+from ros_helpers_controller import random_domain
 
 pytestmark = pytest.mark.ros
 
@@ -55,16 +56,27 @@ def live_processes_of_domain(domain: int) -> list[str]:
     return found
 
 
+@pytest.fixture(scope="module")
+def clelia_mass_20s(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]:
+    """One 20 s lockstep flight of clelia_mass (nn, seed 0) through the three console scripts:
+    its output folder and metrics (shared: the tracking and the determinism tests read it)."""
+    from quadnn_ros.closed_loop import run_closed_loop
+
+    out = tmp_path_factory.mktemp("clelia_mass_20s")
+    m = run_closed_loop("clelia_mass", out, duration=20.0, seed=0, controller="nn",
+                        ss_start=10.0, domain=random_domain())
+    return out, m
+
+
 @pytest.mark.slow
 @needs_controller
-def test_ros_closed_loop_tracks_clelia_mass_like_the_core_only_run(tmp_path: Path) -> None:
+def test_ros_closed_loop_tracks_clelia_mass_like_the_core_only_run(
+        clelia_mass_20s: tuple[Path, dict[str, Any]]) -> None:
     from quadnn_core.metrics import metrics_of
-    from quadnn_ros.closed_loop import run_closed_loop
     from quadnn_tools.cli import run_scenario
 
     duration, seed, window = 20.0, 0, {"ss_start": 10.0}
-    m = run_closed_loop("clelia_mass", tmp_path, duration=duration, seed=seed, controller="nn",
-                        ss_start=window["ss_start"])
+    out, m = clelia_mass_20s
     core_log, _ = run_scenario("clelia_mass", "nn", seed, duration=duration)
     core = metrics_of(core_log, window)
 
@@ -78,27 +90,30 @@ def test_ros_closed_loop_tracks_clelia_mass_like_the_core_only_run(tmp_path: Pat
           f"(x{cl['real_time_factor']:.2f}, sim loop x{cl['sim_loop_real_time_factor']:.2f})")
     assert abs(err - ref) <= max(0.10 * ref, 0.005)
     for name in ("metrics.json", "flight.mcap", "flight.png", "controller.yaml", "sim.yaml"):
-        assert (tmp_path / name).stat().st_size > 0
-    assert json.loads((tmp_path / "metrics.json").read_text())["ss_mean_err_m"] == err
+        assert (out / name).stat().st_size > 0
+    assert json.loads((out / "metrics.json").read_text())["ss_mean_err_m"] == err
     assert live_processes_of_domain(cl["domain_id"]) == []
 
 
 @pytest.mark.slow
 @needs_controller
-def test_ros_closed_loop_is_deterministic_for_a_seed(tmp_path: Path) -> None:
+def test_ros_closed_loop_is_deterministic_for_a_seed(
+        clelia_mass_20s: tuple[Path, dict[str, Any]], tmp_path: Path) -> None:
     # lockstep: the sim publishes every frame stamped up to a tick before that tick's clock,
     # and the controller takes its whole pose queue at the tick (quadnn_core.control.stack), so the
-    # commands are a function of the seed (replay --check relies on the same property)
+    # commands are a function of the seed (replay --check relies on the same property): a
+    # second, 4 s flight of the same seed is the first 4 s of the shared 20 s one, bit for bit
+    # (the duration only says where the sim stops)
     from quadnn_ros.closed_loop import read_flight, run_closed_loop
 
-    logs = []
-    for i in range(2):
-        run_closed_loop("clelia_mass", tmp_path / str(i), duration=4.0, seed=3)
-        logs.append(read_flight(tmp_path / str(i) / "flight.mcap")[0])
-    a, b = logs
-    np.testing.assert_array_equal(a.t, b.t)
-    np.testing.assert_array_equal(a.p, b.p)
-    np.testing.assert_array_equal(a.d_hat, b.d_hat)
+    run_closed_loop("clelia_mass", tmp_path, duration=4.0, seed=0, domain=random_domain())
+    a = read_flight(tmp_path / "flight.mcap")[0]
+    full = read_flight(clelia_mass_20s[0] / "flight.mcap")[0]
+    n = len(a.t)
+    assert n >= round(45 * 4.0) - 1 and full.t[n - 1] < 4.0
+    np.testing.assert_array_equal(a.t, full.t[:n])
+    np.testing.assert_array_equal(a.p, full.p[:n])
+    np.testing.assert_array_equal(a.d_hat, full.d_hat[:n])
 
 
 @pytest.mark.slow
@@ -107,7 +122,7 @@ def test_interrupting_the_runner_stops_every_node_and_keeps_the_bag_readable(
         tmp_path: Path) -> None:
     from rosbags.highlevel import AnyReader
 
-    domain = random.SystemRandom().randint(100, 200)
+    domain = random_domain()
     bag = tmp_path / "flight.mcap"
     cmd = [sys.executable, "-m", "quadnn_ros.closed_loop", "--scenario", "clelia_mass",
            "--duration", "60", "--out", str(tmp_path), "--domain", str(domain)]

@@ -53,7 +53,9 @@ def test_colcon_build_installs_the_executables_and_ros2_run_finds_them(tmp_path:
                            capture_output=True, text=True, timeout=60, check=True)
     assert found.stdout.strip() == str(exe)
     # and it runs with the installed params file, on an isolated domain
-    env_run = {**env, "ROS_DOMAIN_ID": str(150 + os.getpid() % 50),
+    from ros_helpers_controller import random_domain
+
+    env_run = {**env, "ROS_DOMAIN_ID": str(random_domain()),
                "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     proc = subprocess.Popen(["bash", "-c", sourced + f"exec {exe} --ros-args --params-file "
                              f"{params}"], env=env_run, stdout=subprocess.PIPE,

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 import os
-import random
 import signal
 import subprocess
 import sys
@@ -24,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from ros_helpers_controller import random_domain
 
 pytestmark = pytest.mark.ros
 
@@ -52,7 +52,7 @@ class Procs:
 
     def __init__(self, tmp: Path) -> None:
         self.tmp = tmp
-        self.domain = random.SystemRandom().randint(100, 200)
+        self.domain = random_domain()
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
 
     def start(self, name: str, cmd: list[str]) -> subprocess.Popen[bytes]:
@@ -275,7 +275,7 @@ def test_realtime_sim_follows_the_wall_clock(tmp_path: Path) -> None:
 def test_sim_refuses_bad_parameters_with_one_line_naming_them(
         tmp_path: Path, override: str, named: str) -> None:
     cmd = node_cmd("sim", "--params-file", str(SIM_PARAMS), "-p", override)
-    env = ros_env(random.SystemRandom().randint(100, 200))
+    env = ros_env(random_domain())
     r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=30)
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()

@@ -17,9 +17,10 @@ from quadnn_tools.cli import main
 from quadnn_tools.sweep import parse_param
 
 ROOT = Path(__file__).resolve().parents[1]
-# 2 x 2 cells x 2 seeds x 3 s; beta = 3.0 violates beta^2 < lambda_min(K_p) = 3.8
+# 2 x 2 cells x 2 seeds x 1.5 s (the table's mechanics, not the flights, are under test);
+# beta = 3.0 violates beta^2 < lambda_min(K_p) = 3.8
 GRID = ["--param", "network.h_p=1.0,2.5", "--param", "gains.beta=0.5,3.0", "--seeds", "2",
-        "--duration", "3", "--scenario", "clelia_wind", "--controller", "nn"]
+        "--duration", "1.5", "--scenario", "clelia_wind", "--controller", "nn"]
 # one run per batch (many appends), batched all the same
 FAST = ["--batch", "1", "--min-batch", "1", "--workers", "1", "--quiet"]
 
