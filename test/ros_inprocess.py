@@ -8,14 +8,15 @@ peer node in the same context is the rest of the world: it publishes ``/clock`` 
 poses, records what the controller publishes and calls its services and parameter services.
 One SingleThreadedExecutor spins both in the test's own thread until no callback is ready,
 after every clock step (Fast DDS delivers between endpoints of one process inside
-``publish()``). So what the node does is a function of the sim time and of what was published,
-not of the machine's speed or load: every time a test asserts is sim time, and a test waits
-for sim time to pass, never for the wall clock.
+``publish()``). So what the node does is a function of the sim time and of what was
+published, not of the machine's speed or load: every time a test asserts is sim time, and a
+test waits for sim time to pass, never for the wall clock.
 
-Each ``/clock`` message advances sim time by ``clock_step``; the pose stream is published right
-after the clock every ``1 / pose_rate`` of sim time, stamped with it (as
-:class:`ros_helpers_controller.Rig` does over DDS with ``sim_clock``; the subprocess tests keep
-that rig for what only a separate process shows).
+Each ``/clock`` message advances sim time by ``clock_step``; the pose stream is published every
+``1 / pose_rate`` of sim time, stamped with it, once the node has taken that clock: a tick due
+then is ready before the poses, the order that is worst for the node (see
+:meth:`InProcessRig.step`). :class:`ros_helpers_controller.Rig` does the same over DDS with
+``sim_clock``; the subprocess tests keep it for what only a separate process shows.
 """
 
 from __future__ import annotations
@@ -111,6 +112,9 @@ class InProcessRig:
         self.pose_q: tuple[float, ...] = (0.0, 0.0, 0.0, 1.0)
         self.publish_poses = False
         self.poses_sent = 0
+        #: poses published in the latest step (after its timers: a status then does not count
+        #: them yet)
+        self.poses_this_step = 0
         self.last_pose_stamp_ns: int | None = None
         self.stream_stamps_ns: deque[int] = deque(maxlen=100_000)
         self._injected: list[tuple[int | None, float, tuple[float, ...] | None,
@@ -175,7 +179,13 @@ class InProcessRig:
                                                       nanosec=t % 1_000_000_000)))
 
     def step(self) -> None:
-        """One clock message (and the stream's poses due at it), then every callback."""
+        """One clock message, the stream's poses due at it, then every callback.
+
+        The poses are published once the node's clock has taken the new time, so a tick due at
+        it is ready before they are: rclpy's executor runs a ready timer before a ready
+        subscription of the same wait, and the tick must take the queued poses itself to
+        compute on the newest one (the interleaving that is worst for the node, every step).
+        """
         if self._jump_to is not None:
             self.sim_time_ns, self._jump_to = self._jump_to, None
         elif self.clock_running:
@@ -185,9 +195,29 @@ class InProcessRig:
             return
         self._publish_clock()
         t = self.sim_time_ns
+        self._run_until_clock(t)
+        before = self.poses_sent
         if t % self._pose_period_ns < self.clock_step_ns:
             self._publish_stream(t)
+        self.poses_this_step = self.poses_sent - before
         self.spin_idle()
+
+    def _run_until_clock(self, t_ns: int, limit: int = 100) -> None:
+        """Run ready callbacks one by one until the node's clock reads ``t_ns``."""
+        from rclpy.executors import TimeoutException
+
+        clock = self.node.get_clock()
+        for _ in range(limit):
+            if clock.now().nanoseconds == t_ns:
+                return
+            try:
+                handler, _, _ = self.executor.wait_for_ready_callbacks(timeout_sec=0.0)
+            except TimeoutException:
+                continue
+            handler()
+            if handler.exception() is not None:
+                raise handler.exception()
+        raise AssertionError(f"the node's clock never took /clock = {t_ns} ns")
 
     def advance(self, seconds: float) -> None:
         """Let ``seconds`` of sim time pass."""

@@ -138,7 +138,8 @@ def test_hover_commands_at_45_hz_with_hover_thrust_and_full_status(flying: Any) 
                 "rejected.duplicate", "rejected.outlier_position", "rejected.outlier_attitude",
                 "resets.gap", "resets.time_jump_back"):
         assert v[key] == "0"
-    assert int(v["poses_accepted"]) == r.poses_sent  # every pose sent was taken and used
+    # every pose sent before the status's step was taken and used
+    assert int(v["poses_accepted"]) == r.poses_sent - r.poses_this_step
     assert parse_list(v["theta_bounds"]) == [0.25, 0.25, 0.25]
     assert len(parse_list(v["theta_norms"])) == 3 and float(v["psi_bound"]) == 2.0
     assert v["adaptation_frozen"] == "false" and v["projection_active"] == "false"
@@ -164,8 +165,8 @@ def test_rejected_poses_are_counted_per_reason(flying: Any) -> None:
     n = r.poses_sent
     r.advance(0.3)
     v = r.status_where()
-    # every one of them (100 Hz for 0.3 s and until the status) counted as nonfinite
-    assert int(v["rejected.nonfinite"]) == r.poses_sent - n >= 30
+    # every one of them (100 Hz for 0.3 s and until the status's step) counted as nonfinite
+    assert int(v["rejected.nonfinite"]) == r.poses_sent - r.poses_this_step - n >= 30
     assert v["rejected.duplicate"] == "0"
 
 

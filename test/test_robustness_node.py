@@ -275,7 +275,8 @@ def test_a_10000_pose_burst_in_a_1khz_stream_keeps_45_hz_commands_on_fresh_poses
     with inprocess_node(tmp_path, clock_step=0.001, pose_rate=1000.0) as r:
         fly(r)
         base = r.status_where(**{"failsafe.mode": "nominal", "estimate": "valid"})
-        n0, k0, sent0 = r.wrench.count(), r.tick.count(), r.poses_sent
+        # (a status goes out before the poses of its own step)
+        n0, k0, sent0 = r.wrench.count(), r.tick.count(), r.poses_sent - r.poses_this_step
         taken = 0  # what the node's keep-last-10 subscription holds at each spin
         r.advance(0.2)
         taken += r.poses_sent - sent0
@@ -293,8 +294,8 @@ def test_a_10000_pose_burst_in_a_1khz_stream_keeps_45_hz_commands_on_fresh_poses
         r.publish_poses = True
         sent1 = r.poses_sent
         r.advance(0.3)
-        v = r.status_where(1.0)  # (it counts the pose of the step it was published in)
-        taken += r.poses_sent - sent1
+        v = r.status_where(1.0)  # (published before the poses of its own step)
+        taken += r.poses_sent - r.poses_this_step - sent1
         cmds = [m for _, m in r.wrench.since(n0)]
         used = [m for _, m in r.tick.since(k0)]
     stamps = [stamp_s(m) for m in cmds]
@@ -309,10 +310,15 @@ def test_a_10000_pose_burst_in_a_1khz_stream_keeps_45_hz_commands_on_fresh_poses
     # then a command at every 45 Hz tick of the node clock (its period rounded up to the 1 ms
     # clock grid), none missed during the burst
     assert periods <= {0.022, 0.023} and abs((len(cmds) - 1) / span - 45.0) <= 0.5
-    # each computed on a pose at most one clock step old: the tick took the newest frame
-    ages = [stamp_s(c) - (u.time_ref.sec + 1e-9 * u.time_ref.nanosec)
+    # each computed on the newest pose, stamped at the tick's own clock time, or on one at
+    # most estimator.min_dt (0.1 ms) before it (a pose closer to the last one used is a
+    # duplicate): the tick ran before the pose callback (a ready timer first) and took the
+    # queue itself, and the queue kept the newest ten of the step's poses. A tick that did not
+    # take the queue would be a step (1 ms) behind, a queue that kept the oldest 0.75 ms.
+    ages = [c.header.stamp.sec * 1_000_000_000 + c.header.stamp.nanosec
+            - (u.time_ref.sec * 1_000_000_000 + u.time_ref.nanosec)
             for c, u in zip(cmds, used, strict=True)]
-    assert max(ages) <= 0.001 + 1e-9, max(ages)
+    assert 0 <= min(ages) and max(ages) <= 100_000, (min(ages), max(ages))
     # and never a HOLD: the failsafe saw fresh poses all along
     assert v["failsafe.mode"] == "nominal" and v["failsafe.transitions"] == "0"
     # every pose the bounded queue let through was taken and counted: used, or a duplicate
