@@ -460,14 +460,14 @@ def test_a_live_gain_change_mid_flight_is_recorded_and_replayed_exactly(tmp_path
     tuner = threading.Thread(target=tune, daemon=True)
     tuner.start()
     try:
-        # 20 s of flight (about 8 s wall): room for discovery, which takes up to 3 s here
-        run_closed_loop("clelia_mass", tmp_path, duration=20.0, domain=domain)
+        # 14 s of flight (about 6 s wall): room for discovery, which takes up to 3 s here
+        run_closed_loop("clelia_mass", tmp_path, duration=14.0, domain=domain)
         tuner.join(timeout=10.0)
     finally:
         ex.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
-    assert answer.get("ok") is True and float(answer["t"]) < 18.0, answer
+    assert answer.get("ok") is True and float(answer["t"]) < 12.0, answer
     report = check_bag(tmp_path / "flight.mcap")
     assert report.ok, report.text()
     # recorded and replayed on this machine: bit-identical, not merely within tolerance
