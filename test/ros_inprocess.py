@@ -30,8 +30,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from msg_bridge import interfaces as ifc
 from ros_helpers_controller import NODE, status_values, write_params
+
+from msg_bridge import interfaces as ifc
 
 
 @dataclass
