@@ -288,21 +288,28 @@ def check_bag(path: Path | str, *, overrides: Mapping[str, Any] | None = None,
                             f"{CONTROLLER_FQN}")
     loop = ControlLoop.from_settings(settings)
     # which poses each tick had: the node's /quadnn/tick (exact), else their stamps (lockstep)
-    used: dict[int, int] = {}
-    version: dict[int, int] = {}  # tick stamp -> live changes the node had accepted by then
+    # per tick, in the node's order: (stamp ns, newest pose stamp ns, live changes accepted)
+    ticks: list[tuple[int, int, int | None]] = []
     if bag.counts().get(topics.tick, 0):
         for m in bag.messages([topics.tick]):
             tick = bag.decode(m)
             ref = tick.time_ref
-            used[m.publish_time] = int(ref.sec) * 1_000_000_000 + int(ref.nanosec)
             head, _, k = str(tick.source).rpartition(" config ")
-            if head and k.isdigit():
-                version[m.publish_time] = int(k)
+            ticks.append((m.publish_time, int(ref.sec) * 1_000_000_000 + int(ref.nanosec),
+                          int(k) if head and k.isdigit() else None))
+        ticks.sort(key=lambda x: x[0])  # stable: ticks sharing a stamp keep the node's order
     else:
         report.notes.append(f"note: no {topics.tick} in the bag: each tick is taken to have "
                             "had every pose stamped up to it (exact for lockstep bags)")
     poses = list(bag.messages([topics.pose]))  # receive order
     wrenches = sorted(bag.messages([topics.wrench]), key=lambda m: (m.publish_time, m.index))
+    # the i-th command is the i-th tick's when both topics are complete (two ticks can share a
+    # node-clock stamp when the clock did not move between them), else matched by stamp
+    if not (len(ticks) == len(wrenches)
+            and all(tk[0] == wm.publish_time for tk, wm in zip(ticks, wrenches, strict=True))):
+        by_stamp = {tk[0]: tk for tk in ticks}
+        ticks = [by_stamp.get(wm.publish_time, (wm.publish_time, wm.publish_time, None))
+                 for wm in wrenches]
     names = {"block": set(block_names()), "structural": structural_names(),
              "estimator": set(estimator_names())}
     j = 0
@@ -311,13 +318,13 @@ def check_bag(path: Path | str, *, overrides: Mapping[str, Any] | None = None,
     # recorded change is applied before the first tick that counts it), else by stamp
     base: int | None = None
     applied = 0
-    for wm in wrenches:
+    for wm, (_t, upto, version) in zip(wrenches, ticks, strict=True):
         t_ns = wm.publish_time
-        if base is None and t_ns in version:  # changes before the bag's first tick
+        if base is None and version is not None:  # changes before the bag's first tick
             early = sum(1 for e in events if e[0] < t_ns)
-            base = version[t_ns] - early
-        while events and (events[0][0] <= t_ns if base is None or t_ns not in version
-                          else base + applied < version[t_ns]):
+            base = version - early
+        while events and (events[0][0] <= t_ns if base is None or version is None
+                          else base + applied < version):
             applied += 1
             _stamp, change = events.pop(0)
             # topics.* are read-only: the node refuses a live change of them
@@ -325,7 +332,6 @@ def check_bag(path: Path | str, *, overrides: Mapping[str, Any] | None = None,
             new = settings_from_values(values, source=source)
             loop.reconfigure(new, set(change), block_names=names["block"],
                              structural=names["structural"], estimator_names=names["estimator"])
-        upto = used.get(t_ns, t_ns)
         while j < len(poses) and poses[j].publish_time <= upto:
             m = poses[j]
             stamp, p, q = pose_from_msg(bag.decode(m), ned=loop.settings.node.mocap_is_ned)

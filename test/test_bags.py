@@ -529,3 +529,21 @@ def test_a_real_time_flight_replays_exactly(tmp_path: Path, trigger: str) -> Non
     assert report.ok and report.compared > 100, report.text()  # about 45 Hz for 3 s
     # recorded and replayed on this machine: bit-identical, not merely within tolerance
     assert max(report.max_abs_diff.values()) == 0.0, report.max_abs_diff
+
+
+def test_two_ticks_sharing_a_node_clock_stamp_replay_each_with_its_own_poses(
+        capsys: pytest.CaptureFixture[str]) -> None:
+    # given a real-time bag (trigger: pose, recorded under load) in which the node ticked twice
+    # at one node-clock reading 1.878 s, the first on the pose of 1.87 s, the second on 1.88 s
+    from msg_bridge.bag import open_bag
+    from quadnn_tools.replay import check_bag
+
+    bag = DATA / "realtime_shared_stamp.mcap"
+    b = open_bag(bag)
+    stamps = [m.publish_time for m in b.messages([ifc.WRENCH.name])]
+    assert len(stamps) - len(set(stamps)) == 1
+    # then each command is recomputed with the poses of its own tick (paired in order, not by
+    # stamp: by stamp the first of the two took the second's pose and differed by 0.013 N)
+    report = check_bag(bag)
+    print(report.text())
+    assert report.ok and report.compared == len(stamps)
