@@ -15,8 +15,10 @@ PYTHON      ?= $(shell command -v python3.11 2>/dev/null || command -v python3 2
 
 OUT         ?= out/run
 PYTEST_ARGS ?=
-# pytest workers (pytest-xdist): one per core; PYTEST_JOBS=0 runs the suite in this process.
-PYTEST_JOBS ?= auto
+# pytest workers (pytest-xdist): one more than cores, since a worker whose test waits on its
+# ROS subprocesses (discovery, lockstep hand-offs) leaves its core idle; with one per core the
+# suite kept 1.5 of 2 cores busy. PYTEST_JOBS=0 runs the suite in this process.
+PYTEST_JOBS ?= $(shell echo $$(( $$(getconf _NPROCESSORS_ONLN 2>/dev/null || echo 1) + 1 )))
 
 .PHONY: venv test lint typecheck pytest run bench golden clean distclean
 

@@ -112,7 +112,7 @@ def write_params(path: Path, overrides: Mapping[str, Any] | None = None, *,
 
 def random_domain() -> int:
     """A random ``ROS_DOMAIN_ID`` in 100-200, from this pytest-xdist worker's own share of that
-    range (``make test`` runs a worker per core): two tests running at once never meet."""
+    range (``make test`` runs several workers): two tests running at once never meet."""
     worker = os.environ.get("PYTEST_XDIST_WORKER", "gw0").removeprefix("gw")
     k = int(worker) if worker.isdigit() else 0
     n = max(1, int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1")))

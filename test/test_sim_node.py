@@ -262,22 +262,38 @@ def test_realtime_sim_follows_the_wall_clock(tmp_path: Path) -> None:
     assert 0 < s["commands_received"] <= len(seen["commands"])
 
 
-@pytest.mark.parametrize(
-    ("override", "named"),
-    [
-        ("sim.sensing:=ideal", "sim.sensing"),
-        ("sim.control_rate:=0.0", "sim.control_rate"),
-        ("mode:=fast", "mode"),
-        ("airframe.mass:=1", "airframe.mass"),  # an int for a double
-        ("sim.duration:=-1.0", "sim.duration"),
-        ("airframe.masss:=0.3", "airframe.masss"),  # unknown
-    ],
-)
+BAD_SIM_PARAMETERS = [
+    ("sim.sensing:=ideal", "sim.sensing"),
+    ("sim.control_rate:=0.0", "sim.control_rate"),
+    ("mode:=fast", "mode"),
+    ("airframe.mass:=1", "airframe.mass"),  # an int for a double
+    ("sim.duration:=-1.0", "sim.duration"),
+    ("airframe.masss:=0.3", "airframe.masss"),  # unknown
+]
+
+
+@pytest.mark.parametrize(("override", "named"), BAD_SIM_PARAMETERS)
 def test_sim_refuses_bad_parameters_with_one_line_naming_them(
-        tmp_path: Path, override: str, named: str) -> None:
+        override: str, named: str, capfd: pytest.CaptureFixture[str],
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The console script's ``main()`` in this process (the installed script: below)."""
+    from quadnn_ros.nodes.sim import main
+
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF")
+    capfd.readouterr()
+    code = main(["sim", "--ros-args", "--params-file", str(SIM_PARAMS), "-p", override])
+    err = capfd.readouterr().err
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert named in lines[0]
+
+
+def test_the_installed_sim_script_refuses_a_bad_parameter_in_one_line() -> None:
+    override, named = BAD_SIM_PARAMETERS[3]  # rclpy's own type check
     cmd = node_cmd("sim", "--params-file", str(SIM_PARAMS), "-p", override)
-    env = ros_env(random_domain())
-    r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=30)
+    r = subprocess.run(cmd, env=ros_env(random_domain()), capture_output=True, text=True,
+                       timeout=30)
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1, r.stderr
