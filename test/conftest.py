@@ -1,6 +1,6 @@
 """Suite-wide pytest configuration.
 
-``make test`` runs pytest-xdist workers (one more than cores) with each test file kept on one worker
+``make test`` runs pytest-xdist workers (one more than cores), each test file on one worker
 (``--dist loadfile``); the files are handed out in collection order, so the ones that take
 longest (measured with ``--durations``, about 30-60 s of CPU each on the 2-core machine) go
 first and the short ones fill in at the end: the workers then finish together instead of one
