@@ -5,7 +5,8 @@
 Each repetition runs the same ``quadnn sim`` flight (scenario, controller, seed, duration) once
 in a checkout of ``--old`` (a temporary git worktree) and once in this tree, alternating, each in
 a fresh interpreter with that tree first on ``sys.path``; the wall time of the flight itself
-(imports excluded) is printed per run, then the medians and the ratio new / old. Both trees use
+(imports excluded) and its process CPU time are printed per run, then the medians and the
+ratios new / old. On a loaded machine the CPU-time ratio is the steadier of the two. Both trees use
 this venv's packages. The machine may be loaded: the alternation shares the load between them.
 """
 
@@ -30,13 +31,13 @@ except ImportError:
     from quadnn_ros.cli import run_scenario
 import quadnn_core
 assert quadnn_core.__file__.startswith(sys.argv[1]), quadnn_core.__file__
-t0 = time.perf_counter()
+t0, c0 = time.perf_counter(), time.process_time()
 log, run = run_scenario(sys.argv[2], sys.argv[3], int(sys.argv[4]), duration=float(sys.argv[5]))
-wall = time.perf_counter() - t0
+wall, cpu = time.perf_counter() - t0, time.process_time() - c0
 w = log.t >= 30.0
 import numpy as np
 err = float(np.linalg.norm(log.p[w] - log.p_d[w], axis=1).mean()) if w.any() else float("nan")
-print(json.dumps({"wall_s": wall, "rows": len(log.t), "ss_mean_err_m": err}))
+print(json.dumps({"wall_s": wall, "cpu_s": cpu, "rows": len(log.t), "ss_mean_err_m": err}))
 """
 
 
@@ -64,18 +65,22 @@ def main() -> int:
                        cwd=ROOT, check=True)
         try:
             walls: dict[str, list[float]] = {"old": [], "new": []}
+            cpus: dict[str, list[float]] = {"old": [], "new": []}
             for k in range(args.repeats):
                 for name, tree in (("old", old_tree), ("new", ROOT)):
                     r = run_once(tree, args)
                     walls[name].append(r["wall_s"])
-                    print(f"run {k} {name}: {r['wall_s']:.2f} s, {r['rows']} rows, "
+                    cpus[name].append(r["cpu_s"])
+                    print(f"run {k} {name}: {r['wall_s']:.2f} s wall, {r['cpu_s']:.2f} s CPU, "
+                          f"{r['rows']} rows, "
                           f"steady-state error {100 * r['ss_mean_err_m']:.2f} cm", flush=True)
         finally:
             subprocess.run(["git", "worktree", "remove", "--force", str(old_tree)], cwd=ROOT,
                            check=False)
-    old, new = statistics.median(walls["old"]), statistics.median(walls["new"])
-    print(f"{args.scenario} {args.controller} {args.duration:g} s: median old {old:.2f} s, "
-          f"new {new:.2f} s, new/old = {new / old:.3f}")
+    for what, times in (("wall", walls), ("CPU", cpus)):
+        old, new = statistics.median(times["old"]), statistics.median(times["new"])
+        print(f"{args.scenario} {args.controller} {args.duration:g} s, {what}: median old "
+              f"{old:.2f} s, new {new:.2f} s, new/old = {new / old:.3f}")
     return 0
 
 

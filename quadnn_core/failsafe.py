@@ -319,28 +319,37 @@ class Failsafe:
         ValueError
             On wrong shapes. A non-finite estimate or torque is ignored.
         """
-        R = _f64(R)
-        Om = _f64(Omega)
-        tq = _ZERO3 if tau is None else _f64(tau)
-        if R.shape != (3, 3) or Om.shape != (3,) or tq.shape != (3,):
+        f64 = np.float64  # inline checks: this runs at every tick, up to 1 kHz
+        if type(R) is not np.ndarray or R.dtype != f64:
+            R = _f64(R)
+        if type(Omega) is not np.ndarray or Omega.dtype != f64:
+            Omega = _f64(Omega)
+        tq = _ZERO3 if tau is None else tau
+        if type(tq) is not np.ndarray or tq.dtype != f64:
+            tq = _f64(tq)
+        if R.shape != (3, 3) or Omega.shape != (3,) or tq.shape != (3,):
             raise ValueError(f"expected R (3, 3), Omega (3,), tau (3,); got {R.shape}, "
-                             f"{Om.shape}, {tq.shape}")
-        s = float(t) if stamp is None else float(stamp)
-        # one sum of Python floats: any inf or nan (or an overflow of absurd values) shows
-        if not math.isfinite(t + s + sum(R.ravel().tolist()) + sum(Om.tolist())
-                             + sum(tq.tolist())):
-            return
+                             f"{Omega.shape}, {tq.shape}")
+        t = float(t)
+        s = t if stamp is None else float(stamp)
         a = self.attitude
-        if a is None or s != a.t or self._predicting:  # a new estimate: the new anchor
-            self.attitude = AttitudePrediction(s, R, Om, self._torque_at(s))
-            while self._sent and self._sent[0][0] <= s:
-                self._sent.popleft()
-        self._sent.append((float(t), tq))
+        anchor = a is None or s != a.t or self._predicting  # a new estimate: the new anchor
+        # one sum of Python floats: any inf or nan (or an overflow of absurd values) shows;
+        # an estimate already anchored was checked when it was
+        if not math.isfinite(t + s + sum(tq.tolist()) + (
+                sum(R.ravel().tolist()) + sum(Omega.tolist()) if anchor else 0.0)):
+            return
+        sent = self._sent
+        if anchor:
+            self.attitude = AttitudePrediction(s, R, Omega, self._torque_at(s))
+            while sent and sent[0][0] <= s:
+                sent.popleft()
+        sent.append((t, tq))
         self._predicting = False
 
     def _torque_at(self, s: float) -> FloatArray:
         """The torque in force at time ``s`` (the latest sent at or before it; zero if none)."""
-        tau = np.zeros(3)
+        tau = _ZERO3
         if self.attitude is not None and self.attitude.t <= s:
             tau = self.attitude.tau
         for t_i, tau_i in self._sent:

@@ -172,8 +172,7 @@ def _substituted(why: str, limits: OutputLimits, substitute: Command | None,
     return GuardedCommand(out, False, (False, False, False), why, name)
 
 
-@dataclass(frozen=True)
-class GuardedStep:
+class GuardedStep(NamedTuple):
     """Outcome of :func:`guarded_step`.
 
     Attributes
@@ -190,7 +189,8 @@ class GuardedStep:
 def guarded_step(controller: Controller, state: VehicleState, reference: ReferenceSample,
                  dt: float | None, limits: OutputLimits, *, adapt: bool = True,
                  substitute: Command | None = None, substitute_name: str = "substitute",
-                 fallback: Callable[[], tuple[Command, str]] | None = None) -> GuardedStep:
+                 fallback: Callable[[], tuple[Command, str]] | None = None,
+                 fp_warnings_ignored: bool = False) -> GuardedStep:
     """One law step on the guarded path (docs/design.md section 9).
 
     Parameters
@@ -205,6 +205,9 @@ def guarded_step(controller: Controller, state: VehicleState, reference: Referen
         :func:`guard_command`).
     fallback : when there is no ``substitute``, made only if the command is not finite:
         ``() -> (substitute, its name)``.
+    fp_warnings_ignored : the caller already runs under ``np.errstate(all="ignore")`` (a
+        simulation's flight loop), so the law is not wrapped in one again (it costs a few
+        microseconds per tick).
 
     Returns
     -------
@@ -212,8 +215,11 @@ def guarded_step(controller: Controller, state: VehicleState, reference: Referen
     and unclamped (anti-windup: a saturated tick teaches the law nothing).
     """
     try:
-        with np.errstate(all="ignore"):  # a non-finite result is reported by the guard
+        if fp_warnings_ignored:
             raw = controller.step(state, reference, dt)
+        else:
+            with np.errstate(all="ignore"):  # a non-finite result is reported by the guard
+                raw = controller.step(state, reference, dt)
         g = guard_command(raw, limits, substitute, substitute_name)
         if g.nonfinite and substitute is None and fallback is not None:
             g = guard_command(raw, limits, *fallback())

@@ -125,12 +125,16 @@ class ControlLoop:
     reference_origin : s, the time the reference starts, fixed (a simulator's: its reference
         is defined from its clock's zero); None (the node): the stamp of the first accepted
         pose, again after a reset or a clock jump.
+    fp_warnings_ignored : the caller ticks under ``np.errstate(all="ignore")`` (a simulation's
+        flight loop), so each law step is not wrapped in one again.
     """
 
     def __init__(self, controller: Controller, trajectory: Trajectory, params: LoopParams,
                  *, settings: Settings | None = None,
-                 reference_origin: float | None = None) -> None:
+                 reference_origin: float | None = None,
+                 fp_warnings_ignored: bool = False) -> None:
         self.reference_origin = reference_origin
+        self.fp_warnings_ignored = fp_warnings_ignored
         self.settings = settings
         self.params = params
         self.trajectory = trajectory
@@ -288,13 +292,15 @@ class ControlLoop:
                      ref: ReferenceSample, stamp: float | None) -> Command:
         fs = self.failsafe
         step = guarded_step(self.controller, state, ref, dt, self.params.limits,
-                            adapt=not self.frozen, fallback=self._hold_substitute)
+                            adapt=not self.frozen, fallback=self._hold_substitute,
+                            fp_warnings_ignored=self.fp_warnings_ignored)
         g = step.guarded
-        if g.clamped or g.nonfinite:
+        clamped = g.clamped
+        if clamped or g.nonfinite:
             self._book(t, g, "law")
         # the attitude HOLD starts from: this estimate, its pose's stamp, the torque sent
         fs.observe_attitude(t, state.R, state.Omega, g.command.tau, stamp=stamp)
-        if not self.frozen and g.clamped:  # anti-windup: the update was discarded
+        if not self.frozen and clamped:  # anti-windup: the update was discarded
             self.n_windup_skips += 1
         if not g.nonfinite and not g.thrust_clamped:  # a clamped T says nothing of hover
             fs.observe_thrust(g.command.T, 1.0 / self.params.control_rate if dt is None else dt)
@@ -336,6 +342,8 @@ class ControlLoop:
     def _take_transitions(self) -> None:
         """Move the failsafe's new transitions into the bounded record (and the events)."""
         fs = self.failsafe
+        if not fs.transitions:
+            return
         new, fs.transitions[:] = list(fs.transitions), []
         for tr in new:
             self.n_transitions += 1

@@ -170,59 +170,63 @@ def simulate(
     row = 0
     status, message = ExitStatus.COMPLETED, ""
     k_ctrl = 0
-    while True:
-        t = k_ctrl * ctrl_period
-        if t >= duration - TIME_TOL:
-            break
-        session.advance_to(t)
-        _close_row(log, row, session)
-        truth = session.state.vehicle()
-        if mocap:
-            for smp in session.frames_available(t):
-                loop.on_pose(t, smp.stamp, smp.p, rot_to_quat(smp.R))
-        else:
-            loop.on_state(t, truth)
-        n_seen = loop.n_transitions
-        out = loop.tick(t)
-        loop.events.clear()  # counted in the loop; a simulation logs no lines
-        if loop.n_transitions > n_seen:
-            new = list(loop.transitions)[n_seen - loop.n_transitions:]
-            transitions += [(tr.t, tr.old.value, tr.new.value, tr.reason) for tr in new]
-        cmd = idle if out is None else out.command
-        session.set_command(cmd)
-        ref = trajectory.sample(t) if out is None or out.reference is None else out.reference
-        log.mode[row] = _MODE_CODE[Mode.NOMINAL if out is None else out.mode]
-        k_ctrl += 1
-        log.t[row] = t
-        log.p[row] = truth.p
-        log.v[row] = truth.v
-        log.R[row] = truth.R
-        log.Omega[row] = truth.Omega
-        log.p_d[row] = ref.p
-        log.v_d[row] = ref.v
-        log.a_d[row] = ref.a
-        log.T[row] = cmd.T
-        log.tau[row] = cmd.tau
-        # session.airframe: a mass or rotor fault may have replaced the true airframe
-        log.d_true[row] = lumped_disturbance(session.airframe, session.state,
-                                             session.applied_command(), nominal)
-        diag = None if out is None else out.diagnostics
-        if diag is not None:
-            log.d_hat[row] = diag.d_hat
-            log.z_p[row] = diag.z_p
-            log.theta_norms[row] = diag.weight_norms
-            log.psi_norm[row] = diag.psi_norm
-        row += 1
-        err = truth.p - ref.p
-        err_n = math.sqrt(float(err @ err))
-        if not math.isfinite(err_n):
-            status = ExitStatus.NONFINITE
-            message = f"non-finite state at t={t:.3f}s"
-            break
-        if err_n > config.divergence_error:
-            status = ExitStatus.DIVERGED
-            message = f"position error {err_n:.2f} m > {config.divergence_error} m at t={t:.3f}s"
-            break
+    # one errstate for the whole flight (entering one costs microseconds): a non-finite
+    # command is replaced by the guard and a non-finite state ends the run
+    with np.errstate(all="ignore"):
+        while True:
+            t = k_ctrl * ctrl_period
+            if t >= duration - TIME_TOL:
+                break
+            session.advance_to(t)
+            _close_row(log, row, session)
+            truth = session.state.vehicle()
+            if mocap:
+                for smp in session.frames_available(t):
+                    loop.on_pose(t, smp.stamp, smp.p, rot_to_quat(smp.R))
+            else:
+                loop.on_state(t, truth)
+            n_seen = loop.n_transitions
+            out = loop.tick(t)
+            loop.events.clear()  # counted in the loop; a simulation logs no lines
+            if loop.n_transitions > n_seen:
+                new = list(loop.transitions)[n_seen - loop.n_transitions:]
+                transitions += [(tr.t, tr.old.value, tr.new.value, tr.reason) for tr in new]
+            cmd = idle if out is None else out.command
+            session.set_command(cmd)
+            ref = trajectory.sample(t) if out is None or out.reference is None else out.reference
+            log.mode[row] = _MODE_CODE[Mode.NOMINAL if out is None else out.mode]
+            k_ctrl += 1
+            log.t[row] = t
+            log.p[row] = truth.p
+            log.v[row] = truth.v
+            log.R[row] = truth.R
+            log.Omega[row] = truth.Omega
+            log.p_d[row] = ref.p
+            log.v_d[row] = ref.v
+            log.a_d[row] = ref.a
+            log.T[row] = cmd.T
+            log.tau[row] = cmd.tau
+            # session.airframe: a mass or rotor fault may have replaced the true airframe
+            log.d_true[row] = lumped_disturbance(session.airframe, session.state,
+                                                 session.applied_command(), nominal)
+            diag = None if out is None else out.diagnostics
+            if diag is not None:
+                log.d_hat[row] = diag.d_hat
+                log.z_p[row] = diag.z_p
+                log.theta_norms[row] = diag.weight_norms
+                log.psi_norm[row] = diag.psi_norm
+            row += 1
+            err = truth.p - ref.p
+            err_n = math.sqrt(float(err @ err))
+            if not math.isfinite(err_n):
+                status = ExitStatus.NONFINITE
+                message = f"non-finite state at t={t:.3f}s"
+                break
+            if err_n > config.divergence_error:
+                status = ExitStatus.DIVERGED
+                message = (f"position error {err_n:.2f} m > {config.divergence_error} m "
+                           f"at t={t:.3f}s")
+                break
     if status is ExitStatus.COMPLETED:
         session.advance_to(duration)
         _close_row(log, row, session)
