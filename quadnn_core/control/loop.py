@@ -36,6 +36,7 @@ from typing import Literal, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from quadnn_core.control.phases import Commander, Phase, PhaseTransition, Reply
 from quadnn_core.control.settings import NODE_NAME, LoopParams, Settings
 from quadnn_core.controllers.base import Controller, Diagnostics
 from quadnn_core.controllers.registry import make_controller
@@ -91,6 +92,7 @@ class TickOutput(NamedTuple):
     board_damping : N m s per FRD axis, the body-rate damping the law leaves to the vehicle's
         flight board (:attr:`Controller.board_damping`): what the vehicle side must apply with
         this command (zeros when the law damps itself).
+    phase : the flight phase (None: no commander, the reference is the fixed trajectory).
     """
 
     t: float
@@ -101,6 +103,7 @@ class TickOutput(NamedTuple):
     dt: float | None
     diagnostics: Diagnostics | None = None
     board_damping: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    phase: Phase | None = None
 
 
 @dataclass(frozen=True)
@@ -127,14 +130,21 @@ class ControlLoop:
         pose, again after a reset or a clock jump.
     fp_warnings_ignored : the caller ticks under ``np.errstate(all="ignore")`` (a simulation's
         flight loop), so each law step is not wrapped in one again.
+    commander : flight phases (:mod:`quadnn_core.control.phases`): the reference and the
+        phase's command come from it and :meth:`request` commands it; None: the fixed
+        ``trajectory`` from the first pose, as in the paper's experiments.
     """
 
     def __init__(self, controller: Controller, trajectory: Trajectory, params: LoopParams,
                  *, settings: Settings | None = None,
                  reference_origin: float | None = None,
-                 fp_warnings_ignored: bool = False) -> None:
+                 fp_warnings_ignored: bool = False,
+                 commander: Commander | None = None) -> None:
         self.reference_origin = reference_origin
         self.fp_warnings_ignored = fp_warnings_ignored
+        self.commander = commander
+        self.n_phase_transitions = 0
+        self._mode_before = Mode.NOMINAL
         self.settings = settings
         self.params = params
         self.trajectory = trajectory
@@ -162,6 +172,7 @@ class ControlLoop:
         self.n_clock_jumps = 0
         self.n_transitions = 0
         self.transitions: deque[Transition] = deque(maxlen=TRANSITIONS_KEPT)
+        self.phase_transitions: deque[PhaseTransition] = deque(maxlen=TRANSITIONS_KEPT)
         self.n_sat_ticks = 0
         self.n_sat_thrust = 0
         self.n_sat_torque = [0, 0, 0]
@@ -259,6 +270,8 @@ class ControlLoop:
         self._take_transitions()
         direct = self._direct
         state = direct if direct is not None else self.estimator.estimate()
+        if self.commander is not None:
+            return self._commanded_tick(t, dt, mode, state)
         ref: ReferenceSample | None = None
         d_hat: FloatArray | None = None
         diag: Diagnostics | None = None
@@ -288,11 +301,105 @@ class ControlLoop:
         self.n_commands += 1
         return TickOutput(t, cmd, ref, d_hat, mode, dt, diag, self.failsafe.board_damping)
 
+    def _commanded_tick(self, t: float, dt: float | None, mode: Mode,
+                        state: VehicleState | None) -> TickOutput | None:
+        """A tick of a commanded flight: the phase decides what is flown (see phases)."""
+        cm = self.commander
+        assert cm is not None
+        if cm.phase is not Phase.IDLE and mode is Mode.DISARMED:
+            cm.disarm(t, "failsafe DISARMED")
+        elif cm.phase is Phase.ARMED and mode is not Mode.NOMINAL:
+            cm.disarm(t, "mocap lost on the floor")
+        elif (self._mode_before is Mode.HOLD and mode is Mode.NOMINAL and state is not None):
+            cm.recover(t, state)
+        self._mode_before = mode
+        cm.update(t, state)
+        self._take_phase_transitions()
+        ref = cm.reference(t)
+        diag: Diagnostics | None = None
+        d_hat: FloatArray | None = None
+        if state is None and ref is None:
+            self.publishing = False
+            self.last_tick = None
+            return None
+        if not cm.law_runs or state is None or ref is None:
+            self.controller.discard_pending()
+            self.last_tick = None  # the next stepped tick integrates nothing
+            cmd = guard_command(cm.floor_command(), self.params.limits).command
+        elif mode is Mode.NOMINAL:
+            stamp = t if self._direct is not None else self.estimator.state.stamp
+            cmd = cm.shape(t, self._law_command(t, dt, state, ref, stamp,
+                                                airborne=cm.airborne))
+            diag = self.controller.diagnostics()
+            d = diag.d_hat
+            if math.isfinite(d[0]) and math.isfinite(d[1]) and math.isfinite(d[2]):
+                d_hat = d
+        else:
+            self.controller.discard_pending()
+            cmd = self._failsafe_command(t)
+        self.publishing = True
+        self.n_commands += 1
+        return TickOutput(t, cmd, ref, d_hat, mode, dt, diag, self.failsafe.board_damping,
+                          cm.phase)
+
+    def request(self, t: float, action: str, **args: object) -> Reply:
+        """An operator's command at node-clock time ``t`` (s): ``arm``, ``takeoff`` (height
+        m), ``goto`` (goal NED m, yaw rad), ``track`` (trajectory name or path, duration s),
+        ``land``, ``disarm``. Refused with the reason without a commander."""
+        cm = self.commander
+        if cm is None:
+            return Reply(False, f"{action} refused: this controller flies a fixed trajectory "
+                                "(flight.commanded is false)")
+        state = self._direct if self._direct is not None else self.estimator.estimate()
+        if action == "arm":
+            if self.failsafe.mode is not Mode.NOMINAL:
+                reply = Reply(False, f"arm refused: failsafe {self.failsafe.mode.value}"
+                                     + (" (~/reset first)"
+                                        if self.failsafe.mode is Mode.DISARMED else ""))
+            else:
+                est = self.estimator.state
+                fresh = (self.newest_accepted is not None and self._direct is not None) or (
+                    est.stamp is not None and est.velocity_valid
+                    and t - est.stamp <= self.failsafe.params.stale_timeout)
+                reply = cm.arm(t, state, bool(fresh))
+        elif action == "takeoff":
+            reply = cm.takeoff(t, _opt_float(args.get("height")))
+        elif action == "goto":
+            yaw = args.get("yaw")
+            reply = cm.goto(t, np.asarray(args.get("goal"), dtype=np.float64),
+                            None if yaw is None else float(yaw))  # type: ignore[arg-type]
+        elif action == "track":
+            reply = cm.track(t, args.get("trajectory"),  # type: ignore[arg-type]
+                             _opt_float(args.get("duration")))
+        elif action == "land":
+            reply = cm.land(t)
+        elif action == "disarm":
+            reply = cm.disarm(t)
+        else:
+            reply = Reply(False, f"unknown request {action!r} (expected arm, takeoff, goto, "
+                                 "track, land or disarm)")
+        self._take_phase_transitions()
+        self.events.append(Event("info" if reply.ok else "warning",
+                                 f"{action} at t = {t:.3f} s: {reply.message}", None))
+        return reply
+
+    def _take_phase_transitions(self) -> None:
+        cm = self.commander
+        if cm is None or not cm.transitions:
+            return
+        new, cm.transitions[:] = list(cm.transitions), []
+        for tr in new:
+            self.n_phase_transitions += 1
+            self.phase_transitions.append(tr)
+            self.events.append(Event("info", f"phase {tr.old.value} -> {tr.new.value} at "
+                                             f"t = {tr.t:.3f} s: {tr.reason}"))
+
     def _law_command(self, t: float, dt: float | None, state: VehicleState,
-                     ref: ReferenceSample, stamp: float | None) -> Command:
+                     ref: ReferenceSample, stamp: float | None, *,
+                     airborne: bool = True) -> Command:
         fs = self.failsafe
         step = guarded_step(self.controller, state, ref, dt, self.params.limits,
-                            adapt=not self.frozen, fallback=self._hold_substitute,
+                            adapt=airborne and not self.frozen, fallback=self._hold_substitute,
                             fp_warnings_ignored=self.fp_warnings_ignored)
         g = step.guarded
         clamped = g.clamped
@@ -302,7 +409,7 @@ class ControlLoop:
         fs.observe_attitude(t, state.R, state.Omega, g.command.tau, stamp=stamp)
         if not self.frozen and clamped:  # anti-windup: the update was discarded
             self.n_windup_skips += 1
-        if not g.nonfinite and not g.thrust_clamped:  # a clamped T says nothing of hover
+        if airborne and not g.nonfinite and not g.thrust_clamped:  # else says nothing of hover
             fs.observe_thrust(g.command.T, 1.0 / self.params.control_rate if dt is None else dt)
         return g.command
 
@@ -488,6 +595,10 @@ class ControlLoop:
         if stale:
             return LoopStatus("warn", f"mocap stale: last pose {age:.3f} s old", values)
         return LoopStatus("ok", "flying", values)
+
+
+def _opt_float(v: object) -> float | None:
+    return None if v is None else float(v)  # type: ignore[arg-type]
 
 
 def fmt(v: object) -> str:

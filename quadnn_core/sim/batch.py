@@ -119,7 +119,7 @@ from quadnn_core.sim.batch_sensing import (
     measure,
     rot_to_quat_rows,
 )
-from quadnn_core.sim.log import ExitStatus, SimLog
+from quadnn_core.sim.log import LOG_ARRAYS, ExitStatus, SimLog
 from quadnn_core.sim.session import TIME_TOL
 from quadnn_core.sim.simulate import SimConfig, simulate
 from quadnn_core.so3 import orthonormalize
@@ -144,10 +144,6 @@ _FIELDS = (("p", 3), ("v", 3), ("R", 9), ("Omega", 3), ("p_d", 3), ("v_d", 3), (
            ("T", 1), ("tau", 3), ("T_applied", 1), ("d_hat", 3), ("d_true", 3), ("z_p", 3),
            ("theta_norms", 3), ("psi_norm", 1))
 #: Every per-row array of a SimLog.
-_LOG_ARRAYS = ("t", "p", "v", "R", "Omega", "p_d", "v_d", "a_d", "T", "tau", "T_applied",
-               "saturated", "d_hat", "d_true", "z_p", "theta_norms", "psi_norm", "mode")
-
-
 @dataclass(frozen=True)
 class BatchRun:
     """One run: what ``simulate()`` takes, with the controller given by its config.
@@ -206,7 +202,7 @@ def thin_log(log: SimLog, k: int) -> SimLog:
     if k == 1:
         return log
     out = dataclasses.replace(log, meta=dict(log.meta))
-    for name in _LOG_ARRAYS:
+    for name in LOG_ARRAYS:
         setattr(out, name, np.ascontiguousarray(getattr(log, name)[::k]))
     return out
 

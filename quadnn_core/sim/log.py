@@ -39,6 +39,8 @@ class SimLog:
     z_p : (N, 3) virtual-point position error, m.
     theta_norms : (N, 3) column norms of ``theta_hat``;  psi_norm : (N,) ``||psi_hat||``.
     mode : (N,) failsafe state at the update: 0 nominal, 1 hold (descent), 2 disarmed.
+    phase : (N,) flight phase at the update (index in :class:`~quadnn_core.control.phases.
+        Phase`, 0 idle ... 5 land); -1 without a commander (a fixed trajectory).
     status : exit status;  message : human-readable reason when not COMPLETED.
     """
 
@@ -64,6 +66,7 @@ class SimLog:
     message: str = ""
     controller: str = ""
     meta: dict[str, object] = field(default_factory=dict)
+    phase: NDArray[np.int8] = field(default_factory=lambda: np.zeros(0, dtype=np.int8))
 
     @staticmethod
     def allocate(n: int) -> SimLog:
@@ -76,12 +79,12 @@ class SimLog:
             v_d=z3(), a_d=z3(), T=np.zeros(n), tau=z3(), T_applied=np.zeros(n),
             saturated=np.zeros(n, dtype=bool), d_hat=z3(), d_true=z3(), z_p=z3(),
             theta_norms=z3(), psi_norm=np.zeros(n), mode=np.zeros(n, dtype=np.int8),
+            phase=np.full(n, -1, dtype=np.int8),
         )
 
     def trim(self, n: int) -> None:
         """Keep the first ``n`` rows."""
-        for name in ("t", "p", "v", "R", "Omega", "p_d", "v_d", "a_d", "T", "tau", "T_applied",
-                     "saturated", "d_hat", "d_true", "z_p", "theta_norms", "psi_norm", "mode"):
+        for name in LOG_ARRAYS:
             setattr(self, name, getattr(self, name)[:n])
 
     @property
@@ -89,6 +92,10 @@ class SimLog:
         """``||p_Q - p_d||`` per row, m."""
         return np.asarray(np.linalg.norm(self.p - self.p_d, axis=1))
 
+
+#: The per-row arrays of a :class:`SimLog`.
+LOG_ARRAYS = ("t", "p", "v", "R", "Omega", "p_d", "v_d", "a_d", "T", "tau", "T_applied",
+              "saturated", "d_hat", "d_true", "z_p", "theta_norms", "psi_norm", "mode", "phase")
 
 CSV_COLUMNS = (
     "t", "x", "y", "z", "x_d", "y_d", "z_d", "vx", "vy", "vz", "vx_d", "vy_d", "vz_d",

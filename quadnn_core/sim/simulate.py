@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,6 +26,8 @@ from numpy.typing import NDArray
 from quadnn_core.airframe import Airframe, AirframeState
 from quadnn_core.config import ConfigError, param
 from quadnn_core.control.loop import ControlLoop
+from quadnn_core.control.mission import MissionRunner, Step
+from quadnn_core.control.phases import Commander, Phase, PhaseParams
 from quadnn_core.control.settings import LoopParams
 from quadnn_core.controllers.base import Controller
 from quadnn_core.controllers.nn_config import VehicleModel
@@ -114,6 +117,8 @@ def simulate(
     *,
     nominal: VehicleModel | None = None,
     faults: FaultSchedule | None = None,
+    mission: Sequence[Step] | None = None,
+    phases: PhaseParams | None = None,
 ) -> SimLog:
     """Fly ``trajectory`` with ``controller`` on ``airframe`` for ``config.duration`` seconds.
 
@@ -130,6 +135,10 @@ def simulate(
         (defaults to ``controller.config.model`` when the controller has one).
     faults : injected faults (:mod:`quadnn_core.faults`). On the mocap path the stale-pose
         failsafe (:mod:`quadnn_core.failsafe`) runs as it does in the controller node.
+    mission : a commanded flight (:mod:`quadnn_core.control.mission`) with the flight phases
+        of :mod:`quadnn_core.control.phases` (``phases``: their limits); ``trajectory`` is
+        then the one a ``track`` step names by its ``name``. The run ends
+        ``MISSION_TAIL`` s after the mission is done (or fails: ``meta["mission"]``).
 
     Returns
     -------
@@ -153,9 +162,15 @@ def simulate(
             )
     mocap = config.sensing == "mocap"
     faults = faults or FaultSchedule()
+    commander = None if mission is None else Commander(
+        phases or PhaseParams(), nominal.mass * nominal.gravity,
+        {trajectory.name: trajectory})
     loop = ControlLoop(controller, trajectory, LoopParams(
         config.estimator, config.failsafe, config.limits, 1.0 / ctrl_period),
-        reference_origin=0.0)
+        reference_origin=0.0, fp_warnings_ignored=True, commander=commander)
+    runner = None if mission is None else MissionRunner(mission, loop.request)
+    t_end = math.inf
+    phase_log: list[tuple[float, str, str, str]] = []
     session = VehicleSession(
         airframe,
         airframe.initial_state(np.array(config.initial_position),
@@ -175,7 +190,7 @@ def simulate(
     with np.errstate(all="ignore"):
         while True:
             t = k_ctrl * ctrl_period
-            if t >= duration - TIME_TOL:
+            if t >= duration - TIME_TOL or t >= t_end:
                 break
             session.advance_to(t)
             _close_row(log, row, session)
@@ -185,9 +200,16 @@ def simulate(
                     loop.on_pose(t, smp.stamp, smp.p, rot_to_quat(smp.R))
             else:
                 loop.on_state(t, truth)
-            n_seen = loop.n_transitions
+            n_seen, n_phase_seen = loop.n_transitions, loop.n_phase_transitions
+            if runner is not None and commander is not None:
+                runner.poll(t, commander.phase)
+                if t_end == math.inf and (runner.done or runner.failed):
+                    t_end = t + MISSION_TAIL
             out = loop.tick(t)
             loop.events.clear()  # counted in the loop; a simulation logs no lines
+            if loop.n_phase_transitions > n_phase_seen:
+                new_ph = list(loop.phase_transitions)[n_phase_seen - loop.n_phase_transitions:]
+                phase_log += [(tr.t, tr.old.value, tr.new.value, tr.reason) for tr in new_ph]
             if loop.n_transitions > n_seen:
                 new = list(loop.transitions)[n_seen - loop.n_transitions:]
                 transitions += [(tr.t, tr.old.value, tr.new.value, tr.reason) for tr in new]
@@ -195,6 +217,8 @@ def simulate(
             session.set_command(cmd)
             ref = trajectory.sample(t) if out is None or out.reference is None else out.reference
             log.mode[row] = _MODE_CODE[Mode.NOMINAL if out is None else out.mode]
+            if out is not None and out.phase is not None:
+                log.phase[row] = _PHASE_CODE[out.phase]
             k_ctrl += 1
             log.t[row] = t
             log.p[row] = truth.p
@@ -239,10 +263,17 @@ def simulate(
                          "adaptation_skipped": loop.n_windup_skips,
                          "substituted_commands": loop.n_substituted}
     log.meta["first_fault_s"] = faults.first_time()
+    if runner is not None:
+        log.meta["mission"] = {"done": runner.done, "failed": runner.failed,
+                               "log": runner.log}
+        log.meta["phase_transitions"] = phase_log
     return log
 
 
 _MODE_CODE = {Mode.NOMINAL: 0, Mode.HOLD: 1, Mode.DISARMED: 2}
+_PHASE_CODE = {ph: i for i, ph in enumerate(Phase)}
+#: s flown after a mission is done (or failed) before the run ends
+MISSION_TAIL = 1.0
 
 
 def _close_row(log: SimLog, row: int, session: VehicleSession) -> None:
