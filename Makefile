@@ -9,6 +9,10 @@ VENV        := .venv
 VENV_BIN    := $(VENV)/bin
 VENV_PY     := $(VENV_BIN)/python
 STAMP       := $(VENV)/.stamp
+# px4_msgs (interfaces/px4_msgs) built into the venv: interfaces/build_px4_msgs.sh
+PX4_STAMP   := $(VENV)/.px4_msgs_stamp
+PX4_SOURCES := $(wildcard interfaces/px4_msgs/msg/*.msg) interfaces/px4_msgs/CMakeLists.txt \
+               interfaces/px4_msgs/package.xml interfaces/build_px4_msgs.sh
 PIP_VERSION := 26.3
 # Interpreter used to create the venv; it must be CPython 3.11.
 PYTHON      ?= $(shell command -v python3.11 2>/dev/null || command -v python3 2>/dev/null)
@@ -22,7 +26,7 @@ PYTEST_JOBS ?= $(shell echo $$(( $$(getconf _NPROCESSORS_ONLN 2>/dev/null || ech
 
 .PHONY: venv test lint typecheck pytest run bench golden clean distclean
 
-venv: $(STAMP)
+venv: $(STAMP) $(PX4_STAMP)
 .venv: $(STAMP)
 
 $(VENV_PY):
@@ -31,33 +35,38 @@ $(VENV_PY):
 	  || { echo "error: $(PYTHON) is $$("$(PYTHON)" --version 2>&1); Python 3.11 is required" >&2; exit 1; }
 	"$(PYTHON)" -m venv $(VENV)
 
-$(STAMP): requirements.txt requirements-dev.txt requirements-ros.txt setup.py setup.cfg | $(VENV_PY)
+$(STAMP): requirements.txt requirements-dev.txt requirements-ros.txt requirements-build.txt \
+          setup.py setup.cfg | $(VENV_PY)
 	$(VENV_PY) -m pip install --quiet --disable-pip-version-check "pip==$(PIP_VERSION)"
 	$(VENV_PY) -m pip install --quiet -r requirements-dev.txt
 	$(VENV_PY) -m pip install --quiet --no-deps --no-build-isolation -e .
 	@test -x $(VENV_BIN)/quadnn || { echo "error: $(VENV_BIN)/quadnn was not installed" >&2; exit 1; }
 	touch $@
 
+$(PX4_STAMP): $(STAMP) $(PX4_SOURCES)
+	interfaces/build_px4_msgs.sh $(VENV)
+	touch $@
+
 test: lint typecheck pytest
 
-lint: $(STAMP)
+lint: $(STAMP) $(PX4_STAMP)
 	$(VENV_BIN)/ruff check .
 
-typecheck: $(STAMP)
+typecheck: $(STAMP) $(PX4_STAMP)
 	$(VENV_BIN)/mypy quadnn_core msg_bridge
 
-pytest: $(STAMP)
+pytest: $(STAMP) $(PX4_STAMP)
 	$(VENV_BIN)/pytest -n $(PYTEST_JOBS) --dist loadfile $(PYTEST_ARGS)
 
-run: $(STAMP)
+run: $(STAMP) $(PX4_STAMP)
 	$(VENV_PY) -m quadnn_ros.closed_loop --scenario clelia_mass --duration 60 --out "$(OUT)"
 	@echo "Metrics: $(OUT)/metrics.json  Bag: $(OUT)/flight.mcap  Plot: $(OUT)/flight.png"
 
 # Re-record the golden bags of test/data (when a controller's behaviour changes on purpose).
-golden: $(STAMP)
+golden: $(STAMP) $(PX4_STAMP)
 	$(VENV_PY) -m quadnn_ros.golden --out test/data
 
-bench: $(STAMP)
+bench: $(STAMP) $(PX4_STAMP)
 	$(VENV_PY) bench/run_all.py
 
 clean:

@@ -142,6 +142,58 @@ class TopicNames:
                           "quadnn replay --check)")
 
 
+# -- PX4 over uXRCE-DDS (px4_msgs, PX4 release 1.16) -------------------------------------------
+
+#: The PX4 release whose message layouts and topic names interfaces/px4_msgs vendors. Since 1.16 a
+#: message with ``MESSAGE_VERSION = N > 0`` has ``_vN`` appended to its topic name.
+PX4_RELEASE = "1.16"
+#: px4_ros_com's QoS for PX4's topics: best effort, transient local, keep last 1.
+PX4_QOS = QoS(BEST_EFFORT, 1, TRANSIENT_LOCAL)
+
+PX4_OFFBOARD_CONTROL_MODE = Topic(
+    "/fmu/in/offboard_control_mode", "px4_msgs/msg/OffboardControlMode", PX4_QOS,
+    "offboard heartbeat; its first true flag picks the setpoint message")
+PX4_RATES_SETPOINT = Topic(
+    "/fmu/in/vehicle_rates_setpoint", "px4_msgs/msg/VehicleRatesSetpoint", PX4_QOS,
+    "body_rate mode: body FRD rates [rad/s], thrust_body normalised [-1, 1]")
+PX4_THRUST_SETPOINT = Topic(
+    "/fmu/in/vehicle_thrust_setpoint", "px4_msgs/msg/VehicleThrustSetpoint", PX4_QOS,
+    "thrust_and_torque mode: normalised thrust, body FRD")
+PX4_TORQUE_SETPOINT = Topic(
+    "/fmu/in/vehicle_torque_setpoint", "px4_msgs/msg/VehicleTorqueSetpoint", PX4_QOS,
+    "thrust_and_torque mode: normalised torque, body FRD")
+PX4_TRAJECTORY_SETPOINT = Topic(
+    "/fmu/in/trajectory_setpoint", "px4_msgs/msg/TrajectorySetpoint", PX4_QOS,
+    "position/velocity/acceleration setpoint, local NED")
+PX4_VEHICLE_COMMAND = Topic(
+    "/fmu/in/vehicle_command", "px4_msgs/msg/VehicleCommand", PX4_QOS,
+    "arming and mode requests (MAVLink COMMAND_LONG semantics)")
+PX4_MOCAP_ODOMETRY = Topic(
+    "/fmu/in/vehicle_mocap_odometry", "px4_msgs/msg/VehicleOdometry", PX4_QOS,
+    "external pose for PX4's estimator, NED/FRD")
+PX4_VEHICLE_COMMAND_ACK = Topic(
+    "/fmu/out/vehicle_command_ack", "px4_msgs/msg/VehicleCommandAck", PX4_QOS,
+    "PX4's answer to a VehicleCommand")
+PX4_VEHICLE_STATUS = Topic(
+    "/fmu/out/vehicle_status_v1", "px4_msgs/msg/VehicleStatus", PX4_QOS,
+    "arming_state, nav_state (MESSAGE_VERSION 1 on 1.16, hence _v1)")
+PX4_VEHICLE_ODOMETRY = Topic(
+    "/fmu/out/vehicle_odometry", "px4_msgs/msg/VehicleOdometry", PX4_QOS,
+    "PX4's estimate, NED/FRD")
+
+#: Every PX4 topic quadnn may use (their types are interfaces/px4_msgs's messages).
+PX4_TOPICS: tuple[Topic, ...] = (
+    PX4_OFFBOARD_CONTROL_MODE, PX4_RATES_SETPOINT, PX4_THRUST_SETPOINT, PX4_TORQUE_SETPOINT,
+    PX4_TRAJECTORY_SETPOINT, PX4_VEHICLE_COMMAND, PX4_MOCAP_ODOMETRY, PX4_VEHICLE_COMMAND_ACK,
+    PX4_VEHICLE_STATUS, PX4_VEHICLE_ODOMETRY)
+
+# -- vehicle profiles --------------------------------------------------------------------------
+
+#: The block of a vehicle profile (params/vehicles/*.yaml) that holds the flight stack's
+#: constants (quadnn_core.vehicles.VehicleParams); no node is named so, so rclpy ignores it.
+VEHICLE_BLOCK = "quadnn_vehicle"
+
+
 __all__ = [
     "BEST_EFFORT",
     "CLOCK",
@@ -152,6 +204,19 @@ __all__ = [
     "GROUND_TRUTH",
     "PARAMETER_EVENTS",
     "POSE",
+    "PX4_MOCAP_ODOMETRY",
+    "PX4_OFFBOARD_CONTROL_MODE",
+    "PX4_QOS",
+    "PX4_RATES_SETPOINT",
+    "PX4_RELEASE",
+    "PX4_THRUST_SETPOINT",
+    "PX4_TOPICS",
+    "PX4_TORQUE_SETPOINT",
+    "PX4_TRAJECTORY_SETPOINT",
+    "PX4_VEHICLE_COMMAND",
+    "PX4_VEHICLE_COMMAND_ACK",
+    "PX4_VEHICLE_ODOMETRY",
+    "PX4_VEHICLE_STATUS",
     "RECORDER_NODE",
     "REFERENCE",
     "RELIABLE",
@@ -163,6 +228,7 @@ __all__ = [
     "TOPICS",
     "TOPICS_PREFIX",
     "TRANSIENT_LOCAL",
+    "VEHICLE_BLOCK",
     "VOLATILE",
     "WRENCH",
     "QoS",
