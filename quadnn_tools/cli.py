@@ -26,15 +26,24 @@ from quadnn_core.sim import ExitStatus, SimLog, simulate
 from quadnn_core.sim.log import write_csv
 from quadnn_core.trajectories import make_trajectory
 from quadnn_tools.bag_cli import add_bag_parsers
-from quadnn_tools.params_files import RunConfig, load_scenario, resolve_run, scenario_names
+from quadnn_tools.params_files import (
+    RunConfig,
+    Scenario,
+    load_scenario,
+    profile_scenario,
+    resolve_run,
+    scenario_names,
+)
 from quadnn_tools.sweep import add_sweep_parser
+from quadnn_tools.vehicle_cli import add_vehicle_parser
 
 
-def run_scenario(scenario: str, controller: str, seed: int, *, duration: float | None = None,
-                 controller_file: Path | None = None, sim_file: Path | None = None,
+def run_scenario(scenario: str | Scenario, controller: str, seed: int, *,
+                 duration: float | None = None, controller_file: Path | None = None,
+                 sim_file: Path | None = None,
                  faults: list[str] | None = None) -> tuple[SimLog, RunConfig]:
     """Resolve a scenario from the params files and fly it once."""
-    sc = load_scenario(scenario)
+    sc = load_scenario(scenario) if isinstance(scenario, str) else scenario
     overrides: dict[str, Any] = {}
     if duration is not None:
         overrides["duration"] = float(duration)
@@ -121,9 +130,16 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 def cmd_sim(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
-    log, run = run_scenario(args.scenario, args.controller, args.seed, duration=args.duration,
-                            controller_file=args.controller_params, sim_file=args.sim_params,
-                            faults=args.fault)
+    scenario: str | Scenario = args.scenario
+    cfile, sfile = args.controller_params, args.sim_params
+    if args.profile is not None:
+        if cfile is not None or sfile is not None:
+            raise ConfigError(str(args.profile), "--profile",
+                              "a profile is both params files: drop --controller-params and "
+                              "--sim-params")
+        scenario, cfile, sfile = profile_scenario(args.profile), args.profile, args.profile
+    log, run = run_scenario(scenario, args.controller, args.seed, duration=args.duration,
+                            controller_file=cfile, sim_file=sfile, faults=args.fault)
     wall = time.perf_counter() - t0
     m = metrics_of(log, run.scenario.metrics)
     m["wall_time_s"] = wall
@@ -148,7 +164,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
                   f"{args.seed}")
     ss = m["ss_mean_err_m"]
     ss_txt = "n/a" if ss is None else f"{100.0 * ss:.2f} cm"
-    print(f"{args.scenario} {args.controller} seed={args.seed}: {log.status.value}, "
+    print(f"{run.scenario.name} {args.controller} seed={args.seed}: {log.status.value}, "
           f"steady-state mean error {ss_txt}, {log.t[-1] if len(log.t) else 0.0:.1f} s "
           f"simulated in {wall:.1f} s wall")
     if log.message:
@@ -162,6 +178,9 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("sim", help="fly one scenario with one controller (no ROS)")
     s.add_argument("--scenario", default="clelia_wind",
                    help=f"scenario name or YAML path (shipped: {', '.join(scenario_names())})")
+    s.add_argument("--profile", type=Path, default=None,
+                   help="fly a vehicle profile (params/vehicles/*.yaml) as it is: its own "
+                        "controller, sim and reference blocks, no scenario overlay")
     s.add_argument("--controller", default="nn", choices=CONTROLLERS)
     s.add_argument("--seed", type=int, default=0, help="wind seed")
     s.add_argument("--duration", type=float, default=None, help="override duration (s)")
@@ -193,6 +212,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.set_defaults(func=cmd_compare)
     add_sweep_parser(sub)
     add_bag_parsers(sub)
+    add_vehicle_parser(sub)
     return p
 
 

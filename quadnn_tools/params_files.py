@@ -16,10 +16,12 @@ from typing import Any
 
 import yaml
 
-from msg_bridge.interfaces import CONTROLLER_NODE, SIM_NODE
+from msg_bridge.interfaces import CONTROLLER_NODE, SIM_NODE, VEHICLE_BLOCK
 from quadnn_core.airframe import AirframeParams
-from quadnn_core.config import ConfigError, from_mapping
+from quadnn_core.config import ConfigError, from_mapping, specs
 from quadnn_core.sim import SimConfig
+from quadnn_core.trajectories import TRAJECTORIES
+from quadnn_core.vehicles import VehicleParams
 
 
 def params_dir() -> Path:
@@ -167,3 +169,23 @@ def resolve_run(scenario: Scenario, *, base: Path | None = None,
     airframe = from_mapping(AirframeParams, air_map, source=src)
     sim = from_mapping(SimConfig, sim_map, source=src)
     return RunConfig(scenario, airframe, sim, ctrl, f"{cfile} + {scenario.path}")
+
+
+def profile_scenario(path: Path) -> Scenario:
+    """A vehicle profile (params/vehicles/*.yaml) as a scenario that changes nothing: the
+    trajectory is the controller's own ``reference.*``, the sim and controller blocks are the
+    profile's (pass it as both params files to :func:`resolve_run`)."""
+    ref = dict(load_params_file(path, CONTROLLER_NODE).get("reference") or {})
+    kind = ref.get("type", "hover")
+    if kind not in TRAJECTORIES:
+        raise ConfigError(str(path), "reference.type",
+                          f"{kind!r} is not one of {sorted(TRAJECTORIES)}")
+    used = {s.key for s in specs(TRAJECTORIES[kind])}
+    traj = {"type": kind, **{k: v for k, v in ref.items() if k in used}}
+    return Scenario(name=path.stem, path=path, description=f"vehicle profile {path.stem}",
+                    trajectory=traj)
+
+
+def load_vehicle(path: Path) -> VehicleParams:
+    """The ``quadnn_vehicle`` block of a vehicle profile, validated."""
+    return from_mapping(VehicleParams, load_params_file(path, VEHICLE_BLOCK), source=str(path))
