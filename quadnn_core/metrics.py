@@ -13,6 +13,7 @@ from typing import Any, cast
 import numpy as np
 from numpy.typing import NDArray
 
+from quadnn_core.control.phases import Phase
 from quadnn_core.sim.log import ExitStatus, SimLog
 
 FloatArray = NDArray[np.float64]
@@ -153,3 +154,19 @@ def metrics_of(log: SimLog, scenario_metrics: dict[str, Any] | None = None) -> d
     after = log.t >= float(t_fault) if t_fault is not None else np.zeros(len(log.t), dtype=bool)
     m["max_err_after_fault_m"] = float(log.error_norm[after].max()) if after.any() else None
     return m
+
+
+def phase_metrics(log: SimLog) -> dict[str, dict[str, float]]:
+    """Per flight phase of a commanded run (``log.phase``): its duration (s) and the mean and
+    largest tracking error (m) over its rows; phases never flown, and IDLE (motors off, no
+    reference flown), are left out."""
+    err = log.error_norm
+    out: dict[str, dict[str, float]] = {}
+    dt = float(np.median(np.diff(log.t))) if len(log.t) > 1 else 0.0
+    for code, phase in enumerate(Phase):
+        rows = log.phase == code
+        if rows.any() and phase is not Phase.IDLE:
+            out[phase.value] = {"duration_s": float(rows.sum()) * dt,
+                                "mean_err_m": float(err[rows].mean()),
+                                "max_err_m": float(err[rows].max())}
+    return out

@@ -18,10 +18,12 @@ import numpy as np
 
 from msg_bridge.bag import BagError
 from quadnn_core.airframe import Airframe
-from quadnn_core.config import ConfigError
+from quadnn_core.config import ConfigError, from_mapping
+from quadnn_core.control.mission import Step, parse_mission
+from quadnn_core.control.phases import PhaseParams
 from quadnn_core.controllers.registry import CONTROLLERS, make_controller
 from quadnn_core.faults import KINDS, FaultSchedule
-from quadnn_core.metrics import metrics_of
+from quadnn_core.metrics import metrics_of, phase_metrics
 from quadnn_core.sim import ExitStatus, SimLog, simulate
 from quadnn_core.sim.log import write_csv
 from quadnn_core.trajectories import make_trajectory
@@ -31,6 +33,7 @@ from quadnn_tools.params_files import (
     Scenario,
     load_scenario,
     profile_scenario,
+    read_yaml,
     resolve_run,
     scenario_names,
 )
@@ -38,22 +41,41 @@ from quadnn_tools.sweep import add_sweep_parser
 from quadnn_tools.vehicle_cli import add_vehicle_parser
 
 
+def load_mission(path: Path) -> tuple[list[Step], PhaseParams]:
+    """A mission file's steps and phase limits (``params/missions/*.yaml``)."""
+    raw = read_yaml(path)
+    if not isinstance(raw, dict) or not isinstance(raw.get("steps"), list):
+        raise ConfigError(str(path), "steps", "expected a mapping with a list of steps")
+    unknown = set(raw) - {"steps", "phases"}
+    if unknown:
+        raise ConfigError(str(path), sorted(unknown)[0], "unknown key (expected steps, phases)")
+    phases = from_mapping(PhaseParams, raw.get("phases") or {}, source=str(path))
+    return parse_mission(raw["steps"], source=str(path)), phases
+
+
 def run_scenario(scenario: str | Scenario, controller: str, seed: int, *,
                  duration: float | None = None, controller_file: Path | None = None,
-                 sim_file: Path | None = None,
-                 faults: list[str] | None = None) -> tuple[SimLog, RunConfig]:
-    """Resolve a scenario from the params files and fly it once."""
+                 sim_file: Path | None = None, faults: list[str] | None = None,
+                 mission: Path | None = None) -> tuple[SimLog, RunConfig]:
+    """Resolve a scenario from the params files and fly it once (with ``mission``: from the
+    floor below the scenario's initial position, as the mission file commands)."""
     sc = load_scenario(scenario) if isinstance(scenario, str) else scenario
     overrides: dict[str, Any] = {}
     if duration is not None:
         overrides["duration"] = float(duration)
+    steps, phases = load_mission(mission) if mission is not None else (None, None)
+    if steps is not None:
+        x, y, _ = resolve_run(sc, controller_file=controller_file,
+                              sim_file=sim_file).sim.initial_position
+        overrides["initial_position"] = [x, y, 0.0]
+        overrides["initial_velocity"] = [0.0, 0.0, 0.0]
     run = resolve_run(sc, controller_file=controller_file, sim_file=sim_file,
                       sim_overrides=overrides)
     ctrl = make_controller(controller, run.controller_params, source=run.controller_source)
     traj_spec = dict(sc.trajectory)
     traj = make_trajectory(str(traj_spec.pop("type")), traj_spec)
     log = simulate(Airframe(run.airframe), ctrl, traj, run.sim, np.random.default_rng(seed),
-                   faults=FaultSchedule.parse(faults or []))
+                   faults=FaultSchedule.parse(faults or []), mission=steps, phases=phases)
     log.meta.update(scenario=sc.name, seed=seed, controller=controller)
     return log, run
 
@@ -139,9 +161,16 @@ def cmd_sim(args: argparse.Namespace) -> int:
                               "--sim-params")
         scenario, cfile, sfile = profile_scenario(args.profile), args.profile, args.profile
     log, run = run_scenario(scenario, args.controller, args.seed, duration=args.duration,
-                            controller_file=cfile, sim_file=sfile, faults=args.fault)
+                            controller_file=cfile, sim_file=sfile, faults=args.fault,
+                            mission=args.mission)
     wall = time.perf_counter() - t0
     m = metrics_of(log, run.scenario.metrics)
+    if args.mission is not None:
+        m["mission"] = log.meta["mission"]
+        m["phases"] = phase_metrics(log)
+        for name, pm in m["phases"].items():
+            print(f"  {name:8s} {pm['duration_s']:6.2f} s  mean error "
+                  f"{100 * pm['mean_err_m']:6.2f} cm  max {100 * pm['max_err_m']:6.2f} cm")
     m["wall_time_s"] = wall
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
@@ -164,8 +193,14 @@ def cmd_sim(args: argparse.Namespace) -> int:
                   f"{args.seed}")
     ss = m["ss_mean_err_m"]
     ss_txt = "n/a" if ss is None else f"{100.0 * ss:.2f} cm"
+    if args.mission is not None:
+        track = m["phases"].get("track")
+        ss_txt = "n/a" if track is None else f"{100.0 * track['mean_err_m']:.2f} cm (track phase)"
+        if m["mission"]["failed"]:
+            print(f"mission failed: {m['mission']['failed']}", file=sys.stderr)
     print(f"{run.scenario.name} {args.controller} seed={args.seed}: {log.status.value}, "
-          f"steady-state mean error {ss_txt}, {log.t[-1] if len(log.t) else 0.0:.1f} s "
+          f"{'mean' if args.mission is not None else 'steady-state mean'} error {ss_txt}, "
+          f"{log.t[-1] if len(log.t) else 0.0:.1f} s "
           f"simulated in {wall:.1f} s wall")
     if log.message:
         print(log.message, file=sys.stderr)
@@ -193,6 +228,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="controller params file (default params/controller.yaml)")
     s.add_argument("--sim-params", type=Path, default=None,
                    help="sim params file (default params/sim.yaml)")
+    s.add_argument("--mission", type=Path, default=None, metavar="FILE",
+                   help="fly a mission file from the floor (params/missions/clelia.yaml): "
+                        "metrics per flight phase")
     s.add_argument("--fault", action="append", default=[], metavar="KIND:ARGS",
                    help="inject a fault (repeatable): " + "; ".join(
                        f"{k}:{':'.join(v)}" for k, v in KINDS.items())

@@ -235,3 +235,30 @@ def test_a_sampled_figure_8_trajectory_is_tracked_within_5_cm() -> None:
     on_path = (t >= started + seg_T + 1.0) & (t < started + seg_T + path.duration)
     assert on_path.sum() > 500
     assert float(log.error_norm[on_path].mean()) < 0.05
+
+
+def test_quadnn_sim_flies_the_shipped_mission_file_and_reports_each_phase(
+        tmp_path: Any, capsys: Any) -> None:
+    from quadnn_tools.cli import main
+
+    out = tmp_path / "m.json"
+    rc = main(["sim", "--scenario", "clelia_mass", "--mission", "params/missions/clelia.yaml",
+               "--duration", "70", "--json", str(out)])
+    assert rc == 0
+    import json
+
+    m = json.loads(out.read_text())
+    assert m["mission"]["done"] and m["mission"]["failed"] is None
+    assert set(m["phases"]) == {"armed", "takeoff", "hover", "track", "land"}
+    assert m["phases"]["track"]["mean_err_m"] < 0.03
+    assert "track phase" in capsys.readouterr().out
+
+
+def test_a_mission_file_with_an_unknown_action_is_refused_naming_the_step(tmp_path: Any) -> None:
+    from quadnn_core.config import ConfigError
+    from quadnn_tools.cli import load_mission
+
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("steps:\n  - {do: arm}\n  - {do: fly, height: 2}\n")
+    with pytest.raises(ConfigError, match=r"steps\[1\]\.do.*unknown action 'fly'"):
+        load_mission(bad)
