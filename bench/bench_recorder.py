@@ -17,9 +17,11 @@ Run: ``.venv/bin/python bench/bench_recorder.py [--seconds 10] [--factors 1 5 20
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import random
 import signal
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -59,6 +61,27 @@ def messages() -> dict[ifc.Topic, object]:
     }
 
 
+PROBE_PERIOD = 0.25  # s, wall
+
+
+def disk_lag(bag: Path) -> float:
+    """Wall s between now and the newest message in a complete chunk on disk (chunk headers
+    only, nothing decompressed; the recorder stamps ``log_time`` on the system clock here)."""
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+
+    now = time.time()
+    newest = None
+    try:
+        with bag.open("rb") as f:
+            for rec in StreamReader(f, emit_chunks=True).records:
+                if isinstance(rec, Chunk):
+                    newest = max(newest or 0, rec.message_end_time)
+    except Exception:  # the open chunk's tail: mcap's errors, a short read
+        pass
+    return math.nan if newest is None else now - newest * 1e-9
+
+
 def run(k: float, seconds: float, out: Path) -> dict[str, float]:
     import rclpy
 
@@ -89,13 +112,18 @@ def run(k: float, seconds: float, out: Path) -> dict[str, float]:
     due = {t: time.monotonic() for t in msgs}
     t0 = time.monotonic()
     t_end = t0 + seconds
+    lags: list[float] = []
+    next_probe = t0 + 1.0
     while (now := time.monotonic()) < t_end:
         for t in msgs:
             while due[t] <= now:
                 pubs[t].publish(msgs[t])
                 sent[t] += 1
                 due[t] += period[t]
-        time.sleep(max(0.0, min(due.values()) - time.monotonic()))
+        if now >= next_probe:
+            lags.append(disk_lag(out))
+            next_probe = now + PROBE_PERIOD
+        time.sleep(max(0.0, min(min(due.values()), next_probe) - time.monotonic()))
     wall = time.monotonic() - t0
     time.sleep(1.0)
     rec.send_signal(signal.SIGINT)
@@ -106,7 +134,9 @@ def run(k: float, seconds: float, out: Path) -> dict[str, float]:
     total_sent = sum(sent.values())
     total_got = sum(got.get(t.name, 0) for t in msgs)
     return {"k": k, "sent_per_s": total_sent / wall, "recorded": total_got, "sent": total_sent,
-            "dropped": total_sent - total_got, "bytes": out.stat().st_size, "wall": wall}
+            "dropped": total_sent - total_got, "bytes": out.stat().st_size, "wall": wall,
+            "lag_max": max(lags, default=math.nan),
+            "lag_median": statistics.median(lags) if lags else math.nan}
 
 
 def main() -> None:
@@ -121,7 +151,8 @@ def main() -> None:
             mb_min = r["bytes"] / r["wall"] * 60 / 1e6
             print(f"x{k:g}: {r['sent_per_s']:.0f} msg/s published for {r['wall']:.1f} s, "
                   f"{r['recorded']}/{r['sent']} recorded ({r['dropped']} dropped), "
-                  f"{mb_min:.2f} MB per minute")
+                  f"{mb_min:.2f} MB per minute; on disk behind by median "
+                  f"{r['lag_median']:.2f} s, at most {r['lag_max']:.2f} s")
 
 
 if __name__ == "__main__":

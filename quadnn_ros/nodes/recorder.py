@@ -8,16 +8,22 @@ receive time on the node clock (ns), ``publish_time`` the message's ``header.sta
 receive time for types without a header). Subscriptions are raw: nothing is deserialised.
 
 Parameters (:class:`RecorderConfig`, all read-only; a wrong type, an out-of-range value or an
-unknown name stops the node with one line and exit code 2): ``output`` (path), ``topics``
-(string array), ``wait_for_publishers`` (topics to have matched before the others are
-subscribed), ``flush_period`` (wall s: a chunk is closed at least that often, so a SIGKILL
-loses at most that much), ``chunk_size`` (bytes), ``compression`` (``zstd | lz4 | none``),
-``queue_depth``, ``all_topics`` (also every other topic of the graph, as ``ros2 bag record
--a``; the graph is polled every 0.2 s; a type that is not installed here is skipped with a
-warning), ``parameters_of`` (nodes whose parameters are stored), ``wait_for_parameters`` (also
-hold the gate until they are stored) and ``metadata`` (a YAML mapping stored as the
-``quadnn_run`` metadata record). SIGINT/SIGTERM stop the recording: the queued messages are
-drained, then the summary is written and the file closed; a second signal skips the drain.
+unknown name stops the node with one line and exit code 2): ``output`` (path), ``topics`` (string
+array), ``wait_for_publishers`` (topics to have matched before the others are subscribed),
+``flush_period`` (wall s: a message is in a closed chunk on disk at most that long after it was
+taken, so a SIGKILL loses at most that much), ``chunk_size`` (bytes), ``compression`` (``zstd | lz4
+| none``), ``queue_depth``, ``all_topics`` (also every other topic of the graph, as ``ros2 bag
+record -a``; the graph is polled every 0.2 s; a type that is not installed here is skipped with a
+warning), ``parameters_of`` (nodes whose parameters are stored), ``wait_for_parameters`` (also hold
+the gate until they are stored) and ``metadata`` (a YAML mapping stored as the ``quadnn_run``
+metadata record). SIGINT/SIGTERM stop the recording: the queued messages are drained, then the
+summary is written and the file closed; a second signal skips the drain.
+
+Keeping up: a cycle of rclpy's executor costs several times a message's write, so each callback
+also takes what is already queued on its subscription (up to :data:`DRAIN_BATCH`; a recorder
+that falls behind catches up in batches), the subscriptions carry no QoS-event handlers, and the
+flush is checked after every batch as well as by a wall-clock timer (``bench/bench_recorder.py``
+measures the throughput and how far the file on disk is behind).
 
 QoS: each topic is subscribed with ``queue_depth`` and the reliability its publishers offer;
 before any shows up, with the reliability :mod:`msg_bridge.interfaces` declares for a quadnn
@@ -46,6 +52,7 @@ from typing import Any
 import rclpy
 import yaml
 from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.exceptions import ParameterException
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -79,6 +86,9 @@ from quadnn_ros.qos import profile
 from quadnn_ros.ros_params import declare_config, read_config, unknown_overrides
 
 NODE_NAME = RECORDER_NODE
+#: Messages one callback takes from its subscription's queue at most (the other topics and the
+#: flush wait that long: about 20 ms of writing).
+DRAIN_BATCH = 500
 
 #: Topic -> type of every quadnn topic (the default ``topics``); other topics take their type
 #: from the graph once a publisher shows up.
@@ -93,8 +103,8 @@ class RecorderConfig:
     topics: tuple[str, ...] = param(tuple(QUADNN_TOPICS),
                                     doc="topics to record (default: every quadnn topic)")
     flush_period: float = param(1.0, unit="s, wall", lo=0.0,
-                                doc="close the open chunk at least this often; 0 = only when "
-                                    "full")
+                                doc="a taken message is in a closed chunk on disk within this "
+                                    "long (what a SIGKILL loses at most); 0 = only full chunks")
     chunk_size: int = param(1 << 20, unit="bytes",
                             doc="uncompressed bytes after which a chunk is closed")
     queue_depth: int = param(10000, lo=1,
@@ -211,6 +221,9 @@ class Recorder:
         self.parameters_stored: set[str] = set()
         self._wait_params = cfg.wait_for_parameters
         self._subs: dict[str, Any] = {}
+        # no default QoS-event handlers: two waitables per topic in every executor cycle (the
+        # QoS is taken from the publishers, so there is nothing incompatible to warn of)
+        self._quiet = SubscriptionEventCallbacks(use_default_callbacks=False)
         self._skipped: set[str] = set()  # all_topics: types not installed here
         self.counts: dict[str, int] = {}
         self.received = 0
@@ -222,8 +235,12 @@ class Recorder:
         wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._subscribe_allowed()
         self._graph_timer = n.create_timer(0.02 if gate else 0.2, self._discover, clock=wall)
+        # a chunk holding a message is closed within flush_period of taking it: checked after
+        # each batch, and by a timer at a quarter of the period when messages stop
+        self._pending_since: float | None = None  # monotonic s of the first unflushed message
         if self.flush_period > 0.0:
-            self._flush_timer = n.create_timer(self.flush_period, self._flush, clock=wall)
+            self._flush_timer = n.create_timer(self.flush_period / 4.0, self._flush_if_due,
+                                               clock=wall)
 
     def _qos(self, topic: str) -> QoSProfile:
         """``queue_depth`` and the publishers' reliability, else the declared one."""
@@ -241,8 +258,8 @@ class Recorder:
         stamped = has_header(cls)
         self.counts[topic] = 0
         self._subs[topic] = self.node.create_subscription(
-            cls, topic, lambda data: self._on_message(topic, type_name, stamped, data),
-            self._qos(topic), raw=True)
+            cls, topic, lambda data: self._on_message(topic, type_name, stamped, cls, data),
+            self._qos(topic), raw=True, event_callbacks=self._quiet)
 
     def _subscribe_allowed(self) -> None:
         for topic in self._allowed:
@@ -315,7 +332,20 @@ class Recorder:
                 len(self.parameters_stored) == len(self._param_clients):
             self._graph_timer.cancel()
 
-    def _on_message(self, topic: str, type_name: str, stamped: bool, data: bytes) -> None:
+    def _on_message(self, topic: str, type_name: str, stamped: bool, cls: Any,
+                    data: bytes) -> None:
+        """One message, then what is queued behind it on the same subscription (bounded)."""
+        self._write(topic, type_name, stamped, data)
+        sub = self._subs[topic]
+        for _ in range(DRAIN_BATCH - 1):
+            with sub.handle:
+                taken = sub.handle.take_message(cls, True)
+            if taken is None:
+                break
+            self._write(topic, type_name, stamped, taken[0])
+        self._flush_if_due()
+
+    def _write(self, topic: str, type_name: str, stamped: bool, data: bytes) -> None:
         log_time = self.node.get_clock().now().nanoseconds
         if not self.writer.has_channel(topic):
             offered = [p.qos_profile for p in self.node.get_publishers_info_by_topic(topic)]
@@ -325,9 +355,20 @@ class Recorder:
                           log_time if stamp is None else stamp)
         self.counts[topic] += 1
         self.received += 1
+        if self._pending_since is None:
+            self._pending_since = time.monotonic()
+
+    def _flush_if_due(self) -> None:
+        """Close the open chunk if its first message was taken a flush period ago, less the
+        timer's quarter period (so the timer alone keeps the promise)."""
+        if self.flush_period <= 0.0 or self._pending_since is None:
+            return
+        if time.monotonic() - self._pending_since >= 0.75 * self.flush_period:
+            self._flush()
 
     def _flush(self) -> None:
         self.writer.flush()
+        self._pending_since = None
 
     def close(self) -> None:
         """Write the summary and close the file (idempotent)."""
@@ -348,12 +389,35 @@ class _Stop:
         self.count += 1
 
 
+def usage() -> str:
+    """``recorder --help``: the command line and every parameter with its default."""
+    lines = ["usage: recorder [-h] [--ros-args [-p NAME:=VALUE ...] [--params-file FILE]]", "",
+             __doc__.split("\n", 1)[0], "",
+             f"Parameters of {NODE_NAME} (read-only; unknown names are refused):"]
+    for sp in specs(RecorderConfig):
+        unit = f" [{sp.unit}]" if sp.unit else ""
+        default = list(sp.default) if isinstance(sp.default, tuple) else sp.default
+        allowed = f"; one of {' | '.join(sp.choices)}" if sp.choices else (
+            f"; in {sp.describe_range()}" if sp.lo is not None or sp.hi is not None else "")
+        lines.append(f"  {sp.key} ({sp.kind}, default {default!r}{allowed}){unit}: {sp.doc}")
+    lines += ["", "SIGINT/SIGTERM: drain the queues, write the summary and close the file."]
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Console script ``recorder``: ``recorder --ros-args -p output:=flight.mcap``."""
+    args = list(sys.argv if argv is None else argv)
+    own = args[1:args.index("--ros-args")] if "--ros-args" in args else args[1:]
+    if "-h" in own or "--help" in own:
+        print(usage())
+        return 0
+    if own:
+        print(f"{NODE_NAME}: error: unexpected argument {own[0]!r} (parameters go after "
+              "--ros-args: -p NAME:=VALUE; see --help)", file=sys.stderr)
+        return 2
     stop = _Stop()
     # rclpy's own handlers would shut the context down at once and lose the queued backlog.
-    rclpy.init(args=sys.argv if argv is None else argv,
-               signal_handler_options=SignalHandlerOptions.NO)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGINT, stop)
     signal.signal(signal.SIGTERM, stop)
     node = rclpy.create_node(NODE_NAME)
