@@ -18,11 +18,21 @@ command on ``/cmd/wrench`` (the controller's ticks), in the core's frames (NED/F
 :func:`bag_metrics` is ``quadnn sim --json``'s metrics of it (window from the run description
 the closed loop stores in the bag, ``quadnn_run``, else the defaults), :func:`plot_fig5` the
 paper's Fig. 5.
+
+The topic names are the interfaces' defaults (:class:`FlightTopics`), optionally under a
+namespace and with the pose and command topics named explicitly (a lab's mocap driver publishes
+elsewhere). A bag with poses but no commands is still measured: :func:`pose_stream` gives what
+the poses alone tell (rates, gaps, noise, the estimator's rejections) and
+:func:`plot_poses` draws them; the tracking metrics and Fig. 5 need the commands (one row per
+command) and the reference.
 """
 
 from __future__ import annotations
 
 import json
+import math
+import re
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -32,12 +42,72 @@ import yaml
 from msg_bridge import interfaces as ifc
 from msg_bridge.bag import Bag, BagError, open_bag
 from msg_bridge.encoding import RUN_RECORD
+from quadnn_core.config import ConfigError
 from quadnn_core.sim import ExitStatus, SimLog
 
 # the interfaces' default names
 POSE, WRENCH, REFERENCE = ifc.POSE.name, ifc.WRENCH.name, ifc.REFERENCE.name
 TRUTH, D_TRUE, D_HAT, STATUS = (ifc.GROUND_TRUTH.name, ifc.DISTURBANCE.name,
                                 ifc.DISTURBANCE_ESTIMATE.name, ifc.STATUS.name)
+
+
+_TOPIC_NAME = re.compile(r"/?[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*")
+
+
+def in_namespace(namespace: str, name: str) -> str:
+    """``name`` (absolute or relative) placed under ``namespace`` (``""``: the root)."""
+    parts = [x for x in (namespace.strip("/"), name.strip("/")) if x]
+    return "/" + "/".join(parts)
+
+
+def _checked_name(option: str, value: str) -> str:
+    if not _TOPIC_NAME.fullmatch(value):
+        raise ConfigError("", option, f"{value!r} is not a ROS name (tokens of letters, "
+                                      "digits and _, not starting with a digit, joined by /)")
+    return value
+
+
+@dataclass(frozen=True)
+class FlightTopics:
+    """The topics a flight is read from (defaults: :mod:`msg_bridge.interfaces`)."""
+
+    pose: str = POSE
+    wrench: str = WRENCH
+    reference: str = REFERENCE
+    truth: str = TRUTH
+    d_true: str = D_TRUE
+    d_hat: str = D_HAT
+    status: str = STATUS
+
+    @classmethod
+    def resolve(cls, namespace: str = "", *, pose: str | None = None,
+                wrench: str | None = None) -> FlightTopics:
+        """Every default under ``namespace``; ``pose`` / ``wrench`` as given when absolute,
+        under ``namespace`` when relative (``--namespace``, ``--pose-topic``,
+        ``--wrench-topic``). Raises :class:`ConfigError` for a name that is not a ROS name."""
+        if namespace:
+            _checked_name("--namespace", namespace)
+        out = cls(**{f.name: in_namespace(namespace, f.default) for f in fields(cls)})
+        for key, value in (("pose", pose), ("wrench", wrench)):
+            if value is not None:
+                _checked_name(f"--{key}-topic", value)
+                name = value if value.startswith("/") else in_namespace(namespace, value)
+                out = replace(out, **{key: name})
+        return out
+
+
+def candidates(bag: Bag, type_name: str, option: str, default: str = "") -> str:
+    """A hint naming the bag's topics of ``type_name`` and the option that picks one (and the
+    namespace, for a topic that is ``default`` under one)."""
+    found = bag.topics_of_type(type_name)
+    short = type_name.replace("/msg/", "/")
+    if not found:
+        return f"the bag has no {short} topic"
+    tail = "/" + default.strip("/")
+    spaces = sorted({t[:-len(tail)].strip("/") for t in found if default and t.endswith(tail)
+                     and t != tail})
+    ns = f"; or --namespace {' / '.join(spaces)}" if spaces else ""
+    return f"{short} topics in the bag: {', '.join(found)} ({option} picks one{ns})"
 
 
 def _ns(stamp: Any) -> int:
@@ -56,26 +126,30 @@ def run_description(bag: Bag) -> dict[str, Any]:
     return out
 
 
-def _estimated_states(bag: Bag, stamps: list[int]) -> dict[int, Any]:
-    """Mocap poses through the node's estimator: the state at each stamp (ns)."""
-    from msg_bridge.messages import pose_from_msg
-    from quadnn_core.estimation import EstimatorParams, PoseEstimator
+def _estimator_settings(bag: Bag) -> tuple[Any, bool]:
+    """The recorded estimator parameters and ``mocap_is_ned`` (the defaults without them)."""
+    from quadnn_core.config import from_mapping, specs
+    from quadnn_core.estimation import EstimatorParams
     from quadnn_tools.replay import recorded_parameters
 
-    params = EstimatorParams()
-    ned = False
     try:
         values, _ = recorded_parameters(bag)
-        from quadnn_core.config import from_mapping, specs
-
-        params = from_mapping(EstimatorParams, {
-            s.key: values[f"estimator.{s.key}"] for s in specs(EstimatorParams)
-            if f"estimator.{s.key}" in values}, source=str(bag.path))
-        ned = bool(values.get("mocap_is_ned", False))
     except BagError:
-        pass
+        return EstimatorParams(), False
+    params = from_mapping(EstimatorParams, {
+        s.key: values[f"estimator.{s.key}"] for s in specs(EstimatorParams)
+        if f"estimator.{s.key}" in values}, source=str(bag.path))
+    return params, bool(values.get("mocap_is_ned", False))
+
+
+def _estimated_states(bag: Bag, stamps: list[int], topic: str = POSE) -> dict[int, Any]:
+    """Mocap poses through the node's estimator: the state at each stamp (ns)."""
+    from msg_bridge.messages import pose_from_msg
+    from quadnn_core.estimation import PoseEstimator
+
+    params, ned = _estimator_settings(bag)
     est = PoseEstimator(params)
-    poses = sorted(bag.messages([POSE]), key=lambda m: (m.publish_time, m.index))
+    poses = sorted(bag.messages([topic]), key=lambda m: (m.publish_time, m.index))
     out: dict[int, Any] = {}
     j = 0
     for s in stamps:
@@ -89,12 +163,78 @@ def _estimated_states(bag: Bag, stamps: list[int]) -> dict[int, Any]:
     return out
 
 
-def read_flight(path: Path | str) -> tuple[SimLog, dict[str, int]]:
-    """The flight in ``path`` as a SimLog, and the message count per topic.
+def _robust_std(x: np.ndarray) -> list[float | None]:
+    """Per column: 1.4826 x median absolute deviation (outliers and jumps weigh nothing)."""
+    if len(x) < 3:
+        return [None] * x.shape[1]
+    mad = np.median(np.abs(x - np.median(x, axis=0)), axis=0)
+    return [float(v) for v in 1.4826 * mad]
+
+
+def pose_stream(bag: Bag, topic: str) -> dict[str, Any]:
+    """What the poses on ``topic`` alone tell: count, rate and intervals (stamps), gaps beyond
+    the estimator's ``max_dt``, noise (from second differences at the nominal interval: white
+    noise of std s gives sqrt(6) s; the motion adds about a dt^2, so it is an upper bound),
+    receive delay (when the receive clock is the stamps') and the node's estimator's rejections
+    when fed them in receive order (the recorded estimator parameters, else the defaults)."""
+    from msg_bridge.messages import pose_from_msg
+    from quadnn_core.estimation import PoseEstimator
+    from quadnn_core.so3 import logm_so3, quat_to_rot
+
+    bag.require(topic, "mocap poses")
+    params, ned = _estimator_settings(bag)
+    est = PoseEstimator(params)
+    rows: list[tuple[float, np.ndarray, np.ndarray]] = []
+    delays = []
+    for m in bag.messages([topic]):
+        stamp, p, q = pose_from_msg(bag.decode(m), ned=ned)
+        est.update(stamp, p, q)
+        rows.append((stamp, p, q))
+        delays.append((m.log_time - m.publish_time) * 1e-9)
+    rows.sort(key=lambda r: r[0])
+    t = np.array([r[0] for r in rows])
+    dt = np.diff(t)
+    span = float(t[-1] - t[0]) if len(t) > 1 else 0.0
+    out: dict[str, Any] = {"topic": topic, "poses": len(rows), "span_s": span,
+                           "rate_hz": (len(rows) - 1) / span if span > 0 else None}
+    if len(dt):
+        nominal = float(np.median(dt))
+        out["interval_s"] = {"median": nominal, "p99": float(np.percentile(dt, 99)),
+                             "max": float(dt.max()), "min": float(dt.min())}
+        gaps = dt[dt > params.max_dt]
+        out["gaps"] = {"threshold_s": params.max_dt, "count": len(gaps),
+                       "longest_s": float(gaps.max()) if len(gaps) else 0.0,
+                       "missing_poses": int(np.maximum(np.round(dt / nominal) - 1, 0).sum())
+                       if nominal > 0 else 0}
+        # second differences over two nominal intervals in a row
+        even = np.abs(dt - nominal) <= 0.01 * nominal
+        k = np.flatnonzero(even[:-1] & even[1:]) + 1
+        pos = np.array([r[1] for r in rows])
+        d2 = pos[k + 1] - 2.0 * pos[k] + pos[k - 1]
+        rots = [quat_to_rot(r[2] / np.linalg.norm(r[2])) for r in rows]
+        steps = np.array([logm_so3(rots[i].T @ rots[i + 1]) for i in range(len(rots) - 1)])
+        a2 = steps[k] - steps[k - 1] if len(k) else np.zeros((0, 3))
+        sp, sa = _robust_std(d2), _robust_std(a2)
+        out["noise"] = {
+            "position_mm": [None if v is None else 1e3 * v / math.sqrt(6.0) for v in sp],
+            "attitude_deg": [None if v is None else math.degrees(v) / math.sqrt(6.0)
+                             for v in sa],
+            "from_triples": len(k)}
+    if delays and abs(float(np.median(delays))) < 1.0:  # receive times on the stamps' clock
+        out["receive_delay_s"] = {"median": float(np.median(delays)),
+                                  "p99": float(np.percentile(delays, 99))}
+    out["estimator_rejections"] = {k: v for k, v in est.counts.items() if v}
+    return out
+
+
+def read_flight(path: Path | str | Bag, topics: FlightTopics | None = None
+                ) -> tuple[SimLog, dict[str, int]]:
+    """The flight in ``path`` (or an opened bag) as a SimLog, and the message count per topic.
 
     Raises :class:`~msg_bridge.bag.BagError` for a damaged bag or one without the commands or
     any vehicle state (neither ground truth nor mocap poses).
     """
+    tp = topics or FlightTopics()
     from msg_bridge.messages import (
         odometry_from_msg,
         pose_from_msg,
@@ -102,35 +242,37 @@ def read_flight(path: Path | str) -> tuple[SimLog, dict[str, int]]:
         wrench_from_msg,
     )
 
-    bag = open_bag(path)
+    bag = path if isinstance(path, Bag) else open_bag(path)
     counts = bag.counts()
-    bag.require(WRENCH, "the controller's commands: one row per command")
+    bag.require(tp.wrench, "the controller's commands: one row per command",
+                hint=candidates(bag, ifc.WRENCH.type, "--wrench-topic", WRENCH))
     cmds: dict[int, Any] = {}
-    for m in bag.messages([WRENCH]):
+    for m in bag.messages([tp.wrench]):
         _t, cmd = wrench_from_msg(bag.decode(m))
         cmds[m.publish_time] = cmd
     stamps = sorted(cmds)
-    if counts.get(TRUTH, 0):
+    if counts.get(tp.truth, 0):
         truth = {m.publish_time: odometry_from_msg(bag.decode(m))[1]
-                 for m in bag.messages([TRUTH])}
+                 for m in bag.messages([tp.truth])}
         source = "ground truth"
-    elif counts.get(POSE, 0):
-        truth = _estimated_states(bag, stamps)
+    elif counts.get(tp.pose, 0):
+        truth = _estimated_states(bag, stamps, tp.pose)
         source = "mocap (estimator)"
     else:
-        bag.require(TRUTH, f"the vehicle state (or mocap poses on {POSE})")
+        bag.require(tp.truth, f"the vehicle state (or mocap poses on {tp.pose})",
+                    hint=candidates(bag, ifc.POSE.type, "--pose-topic", POSE))
         raise AssertionError("unreachable")
-    ref = {m.publish_time: pose_from_msg(bag.decode(m))[1] for m in bag.messages([REFERENCE])} \
-        if counts.get(REFERENCE, 0) else {}
+    ref = {m.publish_time: pose_from_msg(bag.decode(m))[1]
+           for m in bag.messages([tp.reference])} if counts.get(tp.reference, 0) else {}
 
     def vectors(topic: str) -> dict[int, np.ndarray]:
         if not counts.get(topic, 0):
             return {}
         return {m.publish_time: vector_from_msg(bag.decode(m))[1] for m in bag.messages([topic])}
 
-    d_true, d_hat = vectors(D_TRUE), vectors(D_HAT)
+    d_true, d_hat = vectors(tp.d_true), vectors(tp.d_hat)
     theta: list[tuple[int, list[float]]] = []
-    for m in bag.messages([STATUS]) if counts.get(STATUS, 0) else ():
+    for m in bag.messages([tp.status]) if counts.get(tp.status, 0) else ():
         for st in bag.decode(m).status:
             kv = {v.key: v.value for v in st.values}
             if "theta_norms" in kv:
@@ -166,15 +308,53 @@ def read_flight(path: Path | str) -> tuple[SimLog, dict[str, int]]:
     return log, counts
 
 
-def bag_metrics(path: Path | str, *, ss_start: float | None = None) -> dict[str, Any]:
-    """``quadnn sim --json``'s metrics of the flight in ``path``."""
+def window_note(ss_start: float, end_s: float, source: str, *,
+                what: str = "the ss_* metrics are null (n/a)",
+                option: str = "--ss-start S") -> str | None:
+    """Why the steady-state metrics are null, and what changes it (``None`` if they are not:
+    the flight reaches the window)."""
+    if end_s >= ss_start:
+        return None
+    return (f"note: the steady-state window starts at {ss_start:g} s ({source}) and the flight "
+            f"ends at {end_s:.1f} s, so {what}; {option} moves it")
+
+
+def commands_note(bag: Bag, tp: FlightTopics) -> str:
+    """What a bag with poses but no commands cannot give, and what it needs."""
+    found = bag.topics_of_type(ifc.WRENCH.type)
+    other = f" ({', '.join(found)} in the bag: --wrench-topic picks one)" if found else ""
+    return (f"note: no messages on {tp.wrench}{other}: the tracking metrics (ss_mean_err_m, "
+            f"rmse_m, max_err_m, ...) and Fig. 5 need the controller's commands (one row per "
+            f"command) and its reference ({tp.reference}); from the poses on {tp.pose} alone: "
+            "rate, intervals, gaps, noise and the estimator's rejections (pose_stream)")
+
+
+def require_poses(bag: Bag, tp: FlightTopics) -> None:
+    """:class:`BagError` unless ``tp.pose`` has messages (a bag without commands)."""
+    bag.require(tp.pose, f"the mocap poses: the bag has no commands on {tp.wrench} either",
+                hint=candidates(bag, ifc.POSE.type, "--pose-topic", POSE))
+
+
+def bag_metrics(path: Path | str, *, ss_start: float | None = None,
+                topics: FlightTopics | None = None) -> dict[str, Any]:
+    """``quadnn sim --json``'s metrics of the flight in ``path``, plus ``pose_stream`` and
+    ``notes`` (why a metric is null); a bag with poses but no commands gives only those."""
     from quadnn_core.metrics import metrics_of
 
-    log, counts = read_flight(path)
-    desc = run_description(open_bag(path))
+    tp = topics or FlightTopics()
+    bag = open_bag(path)
+    counts = bag.counts()
+    if not counts.get(tp.wrench):
+        require_poses(bag, tp)
+        return {"bag": {"path": str(path), "storage": bag.storage, "rows": 0,
+                        "message_counts": counts, "state_source": None},
+                "pose_stream": pose_stream(bag, tp.pose), "notes": [commands_note(bag, tp)]}
+    log, counts = read_flight(bag, tp)
+    desc = run_description(bag)
     sm = dict(desc.get("metrics") or {}) if isinstance(desc.get("metrics"), dict) else {}
+    source = "the bag's run description" if "ss_start" in sm else "the default"
     if ss_start is not None:
-        sm["ss_start"] = float(ss_start)
+        sm["ss_start"], source = float(ss_start), "--ss-start"
     limit = float(desc.get("divergence_error", 10.0))
     err = log.error_norm
     if len(log.t) and not np.isfinite(err).all():
@@ -183,8 +363,12 @@ def bag_metrics(path: Path | str, *, ss_start: float | None = None) -> dict[str,
         log.status = ExitStatus.DIVERGED
     m = metrics_of(log, sm)
     m["saturation_time_s"] = None  # the bag does not say when rotors clipped
-    m["bag"] = {"path": str(path), "rows": len(log.t), "message_counts": counts,
-                "state_source": log.meta.get("state_source")}
+    m["bag"] = {"path": str(path), "storage": bag.storage, "rows": len(log.t),
+                "message_counts": counts, "state_source": log.meta.get("state_source")}
+    if counts.get(tp.pose):
+        m["pose_stream"] = pose_stream(bag, tp.pose)
+    note = window_note(float(m["ss_start_s"]), float(log.t[-1]) if len(log.t) else 0.0, source)
+    m["notes"] = [note] if note else []
     return m
 
 
@@ -263,10 +447,84 @@ def plot_fig5(log: SimLog, path: Path | str, *, title: str = "",
     plt.close(fig)
 
 
-def describe(bag: Bag) -> str:
-    """``quadnn bag info``: profile, damage, topics with types and counts, metadata names."""
-    lines = [f"{bag.path}: profile {bag.profile or '-'}, library {bag.library or '-'}, "
-             f"{len(bag)} messages, " + ("complete" if bag.complete else f"DAMAGED: {bag.damage}")]
+def plot_poses(bag: Bag, topic: str, path: Path | str, *, title: str = "") -> None:
+    """The poses on ``topic`` alone (a bag without commands): the path in 3-D and two plane
+    views (world ENU as recorded), the position over time and the interval between stamps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    bag.require(topic, "mocap poses")
+    msgs = sorted((bag.decode(m) for m in bag.messages([topic])),
+                  key=lambda m: _ns(m.header.stamp))
+    t_ns = np.array([_ns(m.header.stamp) for m in msgs], dtype=np.int64)
+    t = (t_ns - t_ns[0]) * 1e-9
+    p = np.array([[m.pose.position.x, m.pose.position.y, m.pose.position.z] for m in msgs])
+    max_dt = _estimator_settings(bag)[0].max_dt
+    fig = plt.figure(figsize=(13, 8))
+    gs = fig.add_gridspec(2, 3)
+    ax3 = fig.add_subplot(gs[0, 0], projection="3d")
+    ax3.plot(p[:, 0], p[:, 1], p[:, 2], lw=0.8)
+    ax3.set_xlabel("x (m)")
+    ax3.set_ylabel("y (m)")
+    ax3.set_zlabel("z (m)")
+    for col, (i, j, name) in zip((1, 2), ((0, 1, "top view x-y"), (0, 2, "side view x-z")),
+                                 strict=True):
+        ax = fig.add_subplot(gs[0, col])
+        ax.plot(p[:, i], p[:, j], lw=0.8)
+        ax.set_xlabel(f"{'xyz'[i]} (m)")
+        ax.set_ylabel(f"{'xyz'[j]} (m)")
+        ax.set_title(name, fontsize=9)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(alpha=0.3)
+    ax = fig.add_subplot(gs[1, 0:2])
+    for i in range(3):
+        ax.plot(t, p[:, i], lw=0.8, label="xyz"[i])
+    ax.set_xlabel("t (s, from the first stamp)")
+    ax.set_ylabel("position (m)")
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    ax = fig.add_subplot(gs[1, 2])
+    if len(t) > 1:
+        ax.plot(t[1:], 1e3 * np.diff(t), ".", ms=2)
+    ax.axhline(1e3 * max_dt, color="tab:red", ls="--", lw=0.8,
+               label=f"gap: > {1e3 * max_dt:g} ms (estimator resets)")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("interval between stamps (ms)")
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    fig.suptitle(title or f"{topic}: {len(msgs)} poses (no commands: no reference to compare)")
+    fig.tight_layout()
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+
+
+def _stream_line(ps: dict[str, Any]) -> str:
+    rate = ps.get("rate_hz")
+    gaps = ps.get("gaps", {})
+    noise = ps.get("noise", {})
+
+    def vec(key: str, fmt: str) -> str:
+        return ", ".join("-" if v is None else format(v, fmt) for v in noise.get(key, []))
+
+    rej = ", ".join(f"{k} {v}" for k, v in sorted(ps["estimator_rejections"].items())) or "none"
+    return (f"  poses on {ps['topic']}: {ps['poses']} over {ps['span_s']:.2f} s"
+            f"{'' if rate is None else f', {rate:.1f} Hz'}; gaps > {gaps.get('threshold_s', 0):g} "
+            f"s: {gaps.get('count', 0)} (longest {gaps.get('longest_s', 0.0):.3f} s); noise "
+            f"[{vec('position_mm', '.2f')}] mm, [{vec('attitude_deg', '.3f')}] deg; estimator "
+            f"rejections: {rej}")
+
+
+def describe(bag: Bag, topics: FlightTopics | None = None) -> str:
+    """``quadnn bag info``: storage, profile, damage, topics with types and counts, metadata
+    names, and what the poses tell (:func:`pose_stream`)."""
+    tp = topics or FlightTopics()
+    lines = [f"{bag.path}: {bag.storage}, profile {bag.profile or '-'}, library "
+             f"{bag.library or '-'}, {len(bag)} messages, "
+             + ("complete" if bag.complete else f"DAMAGED: {bag.damage}")]
     counts = bag.counts()
     for topic, type_name in sorted(bag.topics().items()):
         lines.append(f"  {topic:<32} {type_name:<40} {counts.get(topic, 0):>8}")
@@ -277,6 +535,14 @@ def describe(bag: Bag) -> str:
     if desc:
         lines.append("  run: " + yaml.safe_dump(desc, default_flow_style=True,
                                                 sort_keys=False).strip())
+    if counts.get(tp.pose):
+        lines.append(_stream_line(pose_stream(bag, tp.pose)))
+    else:
+        hint = candidates(bag, ifc.POSE.type, "--pose-topic", POSE)
+        lines.append(f"  no poses on {tp.pose}: {hint}")
+    if not counts.get(tp.wrench):
+        lines.append(f"  no commands on {tp.wrench}: metrics, plot and replay --check need them "
+                     f"({candidates(bag, ifc.WRENCH.type, '--wrench-topic', WRENCH)})")
     return "\n".join(lines)
 
 
@@ -323,5 +589,6 @@ def write_sim_bag(log: SimLog, path: Path | str, *, run: dict[str, Any] | None =
     return n
 
 
-__all__ = ["bag_metrics", "describe", "plot_fig5", "read_flight", "run_description",
-           "write_sim_bag"]
+__all__ = ["FlightTopics", "bag_metrics", "candidates", "commands_note", "describe",
+           "in_namespace", "plot_fig5", "plot_poses", "pose_stream", "read_flight",
+           "require_poses", "run_description", "window_note", "write_sim_bag"]

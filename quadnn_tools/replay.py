@@ -43,7 +43,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -54,7 +54,9 @@ from msg_bridge.encoding import PARAMETERS_RECORD
 from msg_bridge.interfaces import (
     CONTROLLER_NODE,
     PARAMETER_EVENTS,
+    POSE,
     TOPICS_PREFIX,
+    WRENCH,
     TopicNames,
     fully_qualified,
 )
@@ -268,18 +270,29 @@ def _settings_for(bag: Bag, params_file: Path | None, overrides: Mapping[str, An
 
 def check_bag(path: Path | str, *, overrides: Mapping[str, Any] | None = None,
               params_file: Path | None = None, atol: float = ATOL,
-              rtol: float = RTOL) -> CheckReport:
+              rtol: float = RTOL, namespace: str = "",
+              topics_override: Mapping[str, str] | None = None) -> CheckReport:
     """Recompute every recorded command of the bag (see the module docstring).
 
+    The controller's topic names (recorded, or ``topics_override``: :class:`TopicNames` field
+    -> name) are resolved under ``namespace`` (relative names and ``--namespace``).
     Raises :class:`BagError` (bad bag, missing topic or parameters) and :class:`ConfigError`
     (parameters that do not build a configuration).
     """
     from msg_bridge.messages import pose_from_msg, wrench_to_msg
+    from quadnn_tools.flight_bag import candidates, in_namespace
 
     bag = open_bag(path)
     settings, topics, values, source, taken_ns = _settings_for(bag, params_file, overrides or {})
-    bag.require(topics.pose, "the mocap poses the controller flew on")
-    bag.require(topics.wrench, "the commands to compare")
+    resolved = {f: in_namespace(namespace, getattr(topics, f))
+                for f in topics.__dataclass_fields__}
+    for key, name in (topics_override or {}).items():
+        resolved[key] = name if name.startswith("/") else in_namespace(namespace, name)
+    topics = replace(topics, **resolved)
+    bag.require(topics.pose, "the mocap poses the controller flew on",
+                hint=candidates(bag, POSE.type, "--pose-topic", POSE.name))
+    bag.require(topics.wrench, "the commands to compare",
+                hint=candidates(bag, WRENCH.type, "--wrench-topic", WRENCH.name))
     report = CheckReport(bag.path, topics.wrench, source, atol, rtol)
     events = [] if params_file is not None else \
         [e for e in _param_events(bag, CONTROLLER_FQN) if e[0] > taken_ns]

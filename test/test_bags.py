@@ -216,7 +216,7 @@ def test_a_corrupt_bag_is_refused_naming_where(tmp_path: Path,
 
 
 @pytest.mark.parametrize(("content", "expected"), [
-    (None, "no such file"), (b"", "empty file"), (b"not a bag at all", "not an MCAP file")])
+    (None, "no such file"), (b"", "empty file"), (b"not a bag at all", "not a bag")])
 def test_a_missing_or_foreign_file_is_refused(content: bytes | None, expected: str,
                                               tmp_path: Path,
                                               capsys: pytest.CaptureFixture[str]) -> None:

@@ -61,7 +61,7 @@ from rclpy.parameter_client import AsyncParameterClient
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
-from msg_bridge.bag import message_class
+from msg_bridge.bag import has_header, message_class
 from msg_bridge.encoding import (
     COMPRESSIONS,
     PARAMETERS_RECORD,
@@ -134,12 +134,6 @@ class RecorderConfig:
         missing = sorted({t for t in self.wait_for_publishers if t} - set(self.topics))
         if missing:
             raise ConfigError("", "wait_for_publishers", f"{missing[0]} is not in 'topics'")
-
-
-def has_header(cls: Any) -> bool:
-    """Whether the first field of the message is a ``std_msgs/Header``."""
-    fields = list(cls.get_fields_and_field_types().items())
-    return bool(fields) and fields[0][1] == "std_msgs/Header"
 
 
 def qos_yaml(profiles: list[QoSProfile]) -> str:
