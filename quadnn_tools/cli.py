@@ -1,16 +1,20 @@
 """The ``quadnn`` command line: simulate, compare and inspect (no ROS needed for ``sim``).
 
 Exit codes: 0 success; 2 bad input (a one-line message names the file, key and problem);
-3 the run diverged or produced a non-finite value.
+3 the run diverged or produced a non-finite value; 141 stdout closed early (``| head``: the
+command stops quietly, as ``cat`` does).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
+import signal
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -29,31 +33,53 @@ from quadnn_tools.bag_cli import add_bag_parsers
 from quadnn_tools.params_files import RunConfig, load_scenario, resolve_run, scenario_names
 from quadnn_tools.sweep import add_sweep_parser
 
+#: The distribution whose metadata holds the version (setup.py's name).
+DISTRIBUTION = "quadnn_ros"
+
+
+def version() -> str:
+    """The installed version (package metadata)."""
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as dist_version
+
+    try:
+        return dist_version(DISTRIBUTION)
+    except PackageNotFoundError:
+        return "unknown (not installed: run make venv)"
+
 
 def run_scenario(scenario: str, controller: str, seed: int, *, duration: float | None = None,
                  controller_file: Path | None = None, sim_file: Path | None = None,
-                 faults: list[str] | None = None) -> tuple[SimLog, RunConfig]:
-    """Resolve a scenario from the params files and fly it once."""
+                 faults: list[str] | None = None, ss_start: float | None = None,
+                 progress: Any = None) -> tuple[SimLog, RunConfig]:
+    """Resolve a scenario from the params files and fly it once (``ss_start`` overrides the
+    scenario's steady-state window; ``progress(t, duration)`` is called as the run goes)."""
     sc = load_scenario(scenario)
     overrides: dict[str, Any] = {}
     if duration is not None:
         overrides["duration"] = float(duration)
     run = resolve_run(sc, controller_file=controller_file, sim_file=sim_file,
                       sim_overrides=overrides)
+    if ss_start is not None:
+        run = replace(run, scenario=replace(sc, metrics={**sc.metrics,
+                                                         "ss_start": float(ss_start)}))
     ctrl = make_controller(controller, run.controller_params, source=run.controller_source)
     traj_spec = dict(sc.trajectory)
     traj = make_trajectory(str(traj_spec.pop("type")), traj_spec)
     log = simulate(Airframe(run.airframe), ctrl, traj, run.sim, np.random.default_rng(seed),
-                   faults=FaultSchedule.parse(faults or []))
+                   faults=FaultSchedule.parse(faults or []),
+                   progress=None if progress is None else
+                   lambda t: progress(t, run.sim.duration))
     log.meta.update(scenario=sc.name, seed=seed, controller=controller)
     return log, run
 
 
-def _compare_job(job: tuple[str, str, int, float | None]) -> dict[str, Any]:
-    """One (scenario, controller, seed) run for ``quadnn compare`` (runs in a worker process)."""
-    scenario, controller, seed, duration = job
+def _compare_job(job: tuple[str, str, int, float | None, float | None]) -> dict[str, Any]:
+    """One (scenario, controller, seed, duration, ss_start) run for ``quadnn compare`` (runs in
+    a worker process)."""
+    scenario, controller, seed, duration, ss_start = job
     t0 = time.perf_counter()
-    log, run = run_scenario(scenario, controller, seed, duration=duration)
+    log, run = run_scenario(scenario, controller, seed, duration=duration, ss_start=ss_start)
     m = metrics_of(log, run.scenario.metrics)
     m["wall_time_s"] = time.perf_counter() - t0
     step = max(1, round(0.02 / float(np.median(np.diff(log.t))))) if len(log.t) > 1 else 1
@@ -86,29 +112,48 @@ def compare_table(results: dict[str, list[dict[str, Any]]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def ss_source(sc: Any, ss_start: float | None) -> tuple[float, str]:
+    """The steady-state window's start and where it comes from (for :func:`window_note`)."""
+    if ss_start is not None:
+        return float(ss_start), "--ss-start"
+    if "ss_start" in sc.metrics:
+        return float(sc.metrics["ss_start"]), f"scenario {sc.name}'s metrics.ss_start"
+    return 30.0, "the default"
+
+
 def cmd_compare(args: argparse.Namespace) -> int:
     from concurrent.futures import ProcessPoolExecutor
 
-    load_scenario(args.scenario)  # fail early on a bad name
+    from quadnn_tools.flight_bag import window_note
+    from quadnn_tools.progress import progress_bar
+
+    sc = load_scenario(args.scenario)  # fail early on a bad name
     controllers = args.controllers or list(CONTROLLERS)
-    jobs = [(args.scenario, c, s, args.duration) for c in controllers for s in range(args.seeds)]
+    jobs = [(args.scenario, c, s, args.duration, args.ss_start)
+            for c in controllers for s in range(args.seeds)]
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(args.workers) as ex:
-        outs = list(ex.map(_compare_job, jobs))
+    outs = []
+    with ProcessPoolExecutor(args.workers) as ex, \
+            progress_bar(len(jobs), desc="compare", unit="run", quiet=args.quiet) as bar:
+        for out in ex.map(_compare_job, jobs):
+            outs.append(out)
+            bar.update(1)
     wall = time.perf_counter() - t0
     results: dict[str, list[dict[str, Any]]] = {c: [] for c in controllers}
     series: dict[str, list[tuple[list[float], list[float]]]] = {c: [] for c in controllers}
-    for (_, c, _, _), out in zip(jobs, outs, strict=True):
+    for (_, c, *_), out in zip(jobs, outs, strict=True):
         results[c].append(out["metrics"])
         series[c].append((out["t"], out["err"]))
     table = compare_table(results)
     title = (f"{args.scenario}, {args.seeds} seeds, {len(jobs)} runs in {wall:.0f} s wall "
              f"({args.workers} workers); mean ± std over seeds")
-    print(title)
-    print(table)
+    ss, source = ss_source(sc, args.ss_start)
+    end = max((m["duration_s"] for runs in results.values() for m in runs), default=0.0)
+    note = window_note(ss, end, source, what="the ss_* columns are n/a")
+    # files first: a reader that closes stdout early (| head) must not cost them
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(f"{title}\n\n{table}")
+        Path(args.out).write_text(f"{title}\n\n{table}" + (f"\n{note}\n" if note else ""))
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
@@ -116,14 +161,28 @@ def cmd_compare(args: argparse.Namespace) -> int:
         from quadnn_tools.plotting import plot_error_norms
 
         plot_error_norms(series, Path(args.plot), title=f"{args.scenario}: ||p_Q - p_d||")
+    if note:
+        print(note, file=sys.stderr)
+    print(title)
+    print(table)
     return 0 if all(not m["diverged"] for runs in results.values() for m in runs) else 3
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
+    from quadnn_tools.flight_bag import window_note
+    from quadnn_tools.progress import progress_bar
+
+    def advance(t: float, duration: float) -> None:  # sim s, rounded to the bar's ms
+        bar.total = round(duration, 3)
+        bar.update(round(t, 3) - bar.n)
+
     t0 = time.perf_counter()
-    log, run = run_scenario(args.scenario, args.controller, args.seed, duration=args.duration,
-                            controller_file=args.controller_params, sim_file=args.sim_params,
-                            faults=args.fault)
+    with progress_bar(None, desc="sim", unit="s", quiet=args.quiet) as bar:
+        log, run = run_scenario(args.scenario, args.controller, args.seed,
+                                duration=args.duration, controller_file=args.controller_params,
+                                sim_file=args.sim_params, faults=args.fault,
+                                ss_start=args.ss_start, progress=advance)
+        advance(float(run.sim.duration), float(run.sim.duration))
     wall = time.perf_counter() - t0
     m = metrics_of(log, run.scenario.metrics)
     m["wall_time_s"] = wall
@@ -153,11 +212,21 @@ def cmd_sim(args: argparse.Namespace) -> int:
           f"simulated in {wall:.1f} s wall")
     if log.message:
         print(log.message, file=sys.stderr)
+    start, source = ss_source(run.scenario, args.ss_start)
+    note = window_note(start, float(m["duration_s"]), source, what="the ss_* metrics are null")
+    if note and log.status is ExitStatus.COMPLETED:
+        print(note, file=sys.stderr)
     return 0 if log.status is ExitStatus.COMPLETED else 3
 
 
+SS_HELP = ("start of the steady-state window the ss_* metrics average over (s; default: the "
+           "scenario's metrics.ss_start, else 30)")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="quadnn", description=__doc__)
+    p = argparse.ArgumentParser(prog="quadnn", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--version", action="version", version=f"%(prog)s {version()}")
     sub = p.add_subparsers(dest="command", required=True)
     s = sub.add_parser("sim", help="fly one scenario with one controller (no ROS)")
     s.add_argument("--scenario", default="clelia_wind",
@@ -179,6 +248,9 @@ def build_parser() -> argparse.ArgumentParser:
                        f"{k}:{':'.join(v)}" for k, v in KINDS.items())
                    + ". E.g. drops:0.1, blackout:35:0.3, outliers:40:5:1.0, mass:30:1.2, "
                      "motor:20:2:0:0.5 (rotor 0 at 50 %% for 2 s), latency:0.02, jitter:0.003")
+    s.add_argument("--ss-start", type=float, default=None, metavar="S", help=SS_HELP)
+    s.add_argument("--quiet", action="store_true",
+                   help="no progress bar (there is none when stderr is not a terminal)")
     s.set_defaults(func=cmd_sim)
     c = sub.add_parser("compare", help="every controller on the same seeds, in parallel")
     c.add_argument("--scenario", default="clelia_mass")
@@ -190,6 +262,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--out", help="write the markdown table here")
     c.add_argument("--json", help="write {controller: [metrics per seed]} here")
     c.add_argument("--plot", help="write the overlaid error norms (PNG) here")
+    c.add_argument("--ss-start", type=float, default=None, metavar="S", help=SS_HELP)
+    c.add_argument("--quiet", action="store_true",
+                   help="no progress bar (there is none when stderr is not a terminal)")
     c.set_defaults(func=cmd_compare)
     add_sweep_parser(sub)
     add_bag_parsers(sub)
@@ -199,17 +274,30 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None, *, player: Any = None) -> int:
     """Run ``quadnn ARGS``; ``player`` publishes a bag over DDS (``quadnn replay BAG``): the ROS
     layer's :func:`quadnn_ros.playback.play_bag`, handed in by its console script."""
-    args = build_parser().parse_args(argv)
-    if player is not None:
-        args.player = player
     try:
-        return int(args.func(args))
+        args = build_parser().parse_args(argv)
+        if player is not None:
+            args.player = player
+        code = int(args.func(args))
+        sys.stdout.flush()  # here, not at exit: a closed pipe is handled below
+        return code
+    except BrokenPipeError:
+        return _quiet_broken_pipe()
     except (ConfigError, BagError) as exc:
         print(f"quadnn: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("quadnn: interrupted", file=sys.stderr)
         return 130
+
+
+def _quiet_broken_pipe() -> int:
+    """stdout's reader went away: send the rest to /dev/null (so the interpreter's own flush
+    at exit is quiet too) and end as a process killed by SIGPIPE would (128 + 13)."""
+    with contextlib.suppress(OSError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    return 128 + int(signal.SIGPIPE)
 
 
 if __name__ == "__main__":

@@ -561,11 +561,10 @@ def _sweep(args: argparse.Namespace, spec: dict[str, Any], plan: Plan, out: Path
     n_done = len(done) + len(inf_rows)
     chunks = _chunks(plan, args.batch, args.workers, done)
 
-    from tqdm import tqdm  # type: ignore[import-untyped]
+    from quadnn_tools.progress import progress_bar
 
     t0 = time.perf_counter()
-    bar = tqdm(total=total, initial=n_done, unit="run", desc="sweep", dynamic_ncols=True,
-               file=sys.stderr, disable=args.quiet)
+    bar = progress_bar(total, initial=n_done, unit="run", desc="sweep", quiet=args.quiet)
     bar.set_postfix_str(f"best {best.text(plan)}")
     jobs = (_submit_dask(chunks, plan, args.scheduler, args.min_batch) if args.scheduler
             else _submit_local(chunks, plan, args.workers, args.min_batch))
@@ -728,12 +727,31 @@ def plot_heatmap(rows: Sequence[dict[str, str]], plan: Plan, path: Path) -> str:
 
 # -- CLI ---------------------------------------------------------------------------------------
 
+SWEEP_DESCRIPTION = """\
+Monte Carlo sweep: every combination of the --param values, times --seeds seeds, for one
+scenario and controller. Cells that break a parameter check (e.g. a stability condition) are
+recorded as infeasible with the reason; the rest fly on the batched simulator (the sequential
+one for what it does not cover) in local worker processes or on a Dask cluster."""
+
+SWEEP_EPILOG = """\
+files in --out DIR:
+  sweep.json    the sweep's definition (a rerun with the same DIR must define the same sweep;
+                it then skips every run already done)
+  results.csv   one row per run: cell, swept values, seed, metrics, diverged, infeasible,
+                reason, runtime_s, engine (batch | sequential)
+  heatmap.png   mean ss_mean_err_m over the first two swept parameters
+
+The steady-state window starts at the scenario's ss_start (30 s), or at half the duration for
+shorter runs. Example: quadnn sweep --preset fig3 --out out/fig3"""
+
+
 def add_sweep_parser(sub: Any) -> None:
     """Register ``quadnn sweep`` on the ``quadnn`` subparsers."""
     s = sub.add_parser("sweep", help="Monte Carlo parameter sweep on the batched simulator "
                        "(Fig. 3; sequential simulate() for what it does not cover); "
                        "resumable, local processes or Dask",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+                       description=SWEEP_DESCRIPTION, epilog=SWEEP_EPILOG,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     s.add_argument("--param", action="append", default=[], metavar="KEY=LO:HI:N|KEY=v1,v2",
                    help="swept parameter (repeatable): a dotted controller key (network.h_p, "
                         "gains.beta, adaptation.K_theta; gains.k_R for gnn; a unique leaf like "
@@ -759,5 +777,6 @@ def add_sweep_parser(sub: Any) -> None:
     s.add_argument("--preset", choices=sorted(PRESETS), default=None,
                    help="fig3: network.h_p, network.h_v = 0.5:5:10, 4 seeds, 60 s, "
                         "clelia_wind, nn (explicit options override)")
-    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.add_argument("--quiet", action="store_true",
+                   help="no progress bar (there is none when stderr is not a terminal)")
     s.set_defaults(func=run_sweep)

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -38,6 +39,9 @@ from quadnn_core.sim.session import TIME_TOL, VehicleSession
 from quadnn_core.so3 import rot_to_quat
 from quadnn_core.trajectories import Trajectory
 from quadnn_core.types import Command
+
+#: Sim time (s) between two calls of :func:`simulate`'s ``progress``.
+PROGRESS_PERIOD = 0.5
 
 FloatArray = NDArray[np.float64]
 
@@ -114,6 +118,7 @@ def simulate(
     *,
     nominal: VehicleModel | None = None,
     faults: FaultSchedule | None = None,
+    progress: Callable[[float], None] | None = None,
 ) -> SimLog:
     """Fly ``trajectory`` with ``controller`` on ``airframe`` for ``config.duration`` seconds.
 
@@ -130,6 +135,7 @@ def simulate(
         (defaults to ``controller.config.model`` when the controller has one).
     faults : injected faults (:mod:`quadnn_core.faults`). On the mocap path the stale-pose
         failsafe (:mod:`quadnn_core.failsafe`) runs as it does in the controller node.
+    progress : called with the sim time (s) every :data:`PROGRESS_PERIOD` of it (a CLI's bar).
 
     Returns
     -------
@@ -170,10 +176,14 @@ def simulate(
     row = 0
     status, message = ExitStatus.COMPLETED, ""
     k_ctrl = 0
+    next_progress = 0.0
     while True:
         t = k_ctrl * ctrl_period
         if t >= duration - TIME_TOL:
             break
+        if progress is not None and t >= next_progress:
+            progress(t)
+            next_progress = t + PROGRESS_PERIOD
         session.advance_to(t)
         _close_row(log, row, session)
         truth = session.state.vehicle()
