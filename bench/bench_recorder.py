@@ -11,6 +11,10 @@ drop is a message published (reliable topics) or sent (best-effort) that is not 
 Each topic is published with its QoS from :mod:`msg_bridge.interfaces` (keep-last 1000).
 Bytes per minute are the file size over the recorded span at k = 1.
 
+Also measured: how far the file on disk is behind, polled every 0.25 s during the run (the newest
+``log_time`` in a complete chunk against the last publish; the recorder stamps on the system
+clock here). ``--recorder`` runs another version (``git show REV:quadnn_ros/nodes/recorder.py``).
+
 Run: ``.venv/bin/python bench/bench_recorder.py [--seconds 10] [--factors 1 5 20 50]``.
 """
 
@@ -20,6 +24,7 @@ import argparse
 import math
 import os
 import random
+import shlex
 import signal
 import statistics
 import subprocess
@@ -27,6 +32,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 from msg_bridge import interfaces as ifc
 
@@ -64,13 +70,13 @@ def messages() -> dict[ifc.Topic, object]:
 PROBE_PERIOD = 0.25  # s, wall
 
 
-def disk_lag(bag: Path) -> float:
-    """Wall s between now and the newest message in a complete chunk on disk (chunk headers
-    only, nothing decompressed; the recorder stamps ``log_time`` on the system clock here)."""
+def disk_lag(bag: Path, last_published: float) -> float:
+    """Wall s between the last publish (system clock) and the newest message in a complete
+    chunk on disk (chunk headers only, nothing decompressed; the recorder stamps ``log_time`` on
+    the system clock here). A stalled publisher does not count as a recorder behind."""
     from mcap.records import Chunk
     from mcap.stream_reader import StreamReader
 
-    now = time.time()
     newest = None
     try:
         with bag.open("rb") as f:
@@ -79,19 +85,18 @@ def disk_lag(bag: Path) -> float:
                     newest = max(newest or 0, rec.message_end_time)
     except Exception:  # the open chunk's tail: mcap's errors, a short read
         pass
-    return math.nan if newest is None else now - newest * 1e-9
+    return math.nan if newest is None else max(0.0, last_published - newest * 1e-9)
 
 
-def run(k: float, seconds: float, out: Path) -> dict[str, float]:
+def run(k: float, seconds: float, out: Path, recorder: list[str]) -> dict[str, Any]:
     import rclpy
 
     from msg_bridge.bag import open_bag
     from quadnn_ros.qos import profile
 
-    domain = random.randint(100, 200)
+    domain = random.randint(201, 232)  # above the tests' 100-200: a suite may run beside
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    exe = Path(sys.executable).parent / "recorder"
-    rec = subprocess.Popen([str(exe), "--ros-args", "-p", f"output:={out}",
+    rec = subprocess.Popen([*recorder, "--ros-args", "-p", f"output:={out}",
                             "-p", "parameters_of:=['']"],
                            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
@@ -113,15 +118,17 @@ def run(k: float, seconds: float, out: Path) -> dict[str, float]:
     t0 = time.monotonic()
     t_end = t0 + seconds
     lags: list[float] = []
+    last_published = time.time()
     next_probe = t0 + 1.0
     while (now := time.monotonic()) < t_end:
         for t in msgs:
             while due[t] <= now:
                 pubs[t].publish(msgs[t])
+                last_published = time.time()
                 sent[t] += 1
                 due[t] += period[t]
         if now >= next_probe:
-            lags.append(disk_lag(out))
+            lags.append(disk_lag(out, last_published))
             next_probe = now + PROBE_PERIOD
         time.sleep(max(0.0, min(min(due.values()), next_probe) - time.monotonic()))
     wall = time.monotonic() - t0
@@ -133,7 +140,9 @@ def run(k: float, seconds: float, out: Path) -> dict[str, float]:
     got = open_bag(out).counts()
     total_sent = sum(sent.values())
     total_got = sum(got.get(t.name, 0) for t in msgs)
-    return {"k": k, "sent_per_s": total_sent / wall, "recorded": total_got, "sent": total_sent,
+    lost = {t.name: n - got.get(t.name, 0) for t, n in sent.items() if n != got.get(t.name, 0)}
+    return {"k": k, "lost": lost, "sent_per_s": total_sent / wall, "recorded": total_got,
+            "sent": total_sent,
             "dropped": total_sent - total_got, "bytes": out.stat().st_size, "wall": wall,
             "lag_max": max(lags, default=math.nan),
             "lag_median": statistics.median(lags) if lags else math.nan}
@@ -143,16 +152,20 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--factors", type=float, nargs="+", default=[1.0, 5.0, 20.0, 50.0])
+    ap.add_argument("--recorder", default=str(Path(sys.executable).parent / "recorder"),
+                    help="the recorder command (e.g. '.venv/bin/python OLD/recorder.py' to "
+                         "measure another version)")
     args = ap.parse_args()
     print(f"load average {os.getloadavg()[0]:.2f}, {os.cpu_count()} cores")
     with tempfile.TemporaryDirectory() as tmp:
         for k in args.factors:
-            r = run(k, args.seconds, Path(tmp) / f"k{k:g}.mcap")
+            r = run(k, args.seconds, Path(tmp) / f"k{k:g}.mcap", shlex.split(args.recorder))
             mb_min = r["bytes"] / r["wall"] * 60 / 1e6
             print(f"x{k:g}: {r['sent_per_s']:.0f} msg/s published for {r['wall']:.1f} s, "
                   f"{r['recorded']}/{r['sent']} recorded ({r['dropped']} dropped), "
                   f"{mb_min:.2f} MB per minute; on disk behind by median "
-                  f"{r['lag_median']:.2f} s, at most {r['lag_max']:.2f} s")
+                  f"{r['lag_median']:.2f} s, at most {r['lag_max']:.2f} s"
+                  + (f"; lost per topic {r['lost']}" if r["lost"] else ""))
 
 
 if __name__ == "__main__":

@@ -11,13 +11,14 @@ Parameters (:class:`RecorderConfig`, all read-only; a wrong type, an out-of-rang
 unknown name stops the node with one line and exit code 2): ``output`` (path), ``topics`` (string
 array), ``wait_for_publishers`` (topics to have matched before the others are subscribed),
 ``flush_period`` (wall s: a message is in a closed chunk on disk at most that long after it was
-taken, so a SIGKILL loses at most that much), ``chunk_size`` (bytes), ``compression`` (``zstd | lz4
-| none``), ``queue_depth``, ``all_topics`` (also every other topic of the graph, as ``ros2 bag
-record -a``; the graph is polled every 0.2 s; a type that is not installed here is skipped with a
-warning), ``parameters_of`` (nodes whose parameters are stored), ``wait_for_parameters`` (also hold
-the gate until they are stored) and ``metadata`` (a YAML mapping stored as the ``quadnn_run``
-metadata record). SIGINT/SIGTERM stop the recording: the queued messages are drained, then the
-summary is written and the file closed; a second signal skips the drain.
+taken, so a SIGKILL loses at most that much), ``chunk_size`` (bytes), ``compression``
+(``zstd | lz4 | none``), ``queue_depth``, ``all_topics`` (also every other topic of the graph,
+as ``ros2 bag record -a``; the graph is polled every 0.2 s; a type that is not installed here is
+skipped with a warning), ``parameters_of`` (nodes whose parameters are stored),
+``wait_for_parameters`` (also hold the gate until they are stored) and ``metadata`` (a YAML
+mapping stored as the ``quadnn_run`` metadata record). SIGINT/SIGTERM stop the recording: the
+queued messages are drained, then the summary is written and the file closed; a second signal
+skips the drain.
 
 Keeping up: a cycle of rclpy's executor costs several times a message's write, so each callback
 also takes what is already queued on its subscription (up to :data:`DRAIN_BATCH`; a recorder
@@ -353,11 +354,12 @@ class Recorder:
             self._pending_since = time.monotonic()
 
     def _flush_if_due(self) -> None:
-        """Close the open chunk if its first message was taken a flush period ago, less the
-        timer's quarter period (so the timer alone keeps the promise)."""
+        """Close the open chunk once its first message was taken half a flush period ago: the
+        other half is the margin for the timer's quarter period and for a process the machine
+        did not run for a while."""
         if self.flush_period <= 0.0 or self._pending_since is None:
             return
-        if time.monotonic() - self._pending_since >= 0.75 * self.flush_period:
+        if time.monotonic() - self._pending_since >= 0.5 * self.flush_period:
             self._flush()
 
     def _flush(self) -> None:
