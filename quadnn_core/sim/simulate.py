@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,6 +41,9 @@ from quadnn_core.sim.session import TIME_TOL, VehicleSession
 from quadnn_core.so3 import rot_to_quat
 from quadnn_core.trajectories import Trajectory
 from quadnn_core.types import Command
+
+#: Sim time (s) between two calls of :func:`simulate`'s ``progress``.
+PROGRESS_PERIOD = 0.5
 
 FloatArray = NDArray[np.float64]
 
@@ -119,6 +122,7 @@ def simulate(
     faults: FaultSchedule | None = None,
     mission: Sequence[Step] | None = None,
     phases: PhaseParams | None = None,
+    progress: Callable[[float], None] | None = None,
 ) -> SimLog:
     """Fly ``trajectory`` with ``controller`` on ``airframe`` for ``config.duration`` seconds.
 
@@ -139,6 +143,7 @@ def simulate(
         of :mod:`quadnn_core.control.phases` (``phases``: their limits); ``trajectory`` is
         then the one a ``track`` step names by its ``name``. The run ends
         ``MISSION_TAIL`` s after the mission is done (or fails: ``meta["mission"]``).
+    progress : called with the sim time (s) every :data:`PROGRESS_PERIOD` of it (a CLI's bar).
 
     Returns
     -------
@@ -185,6 +190,7 @@ def simulate(
     row = 0
     status, message = ExitStatus.COMPLETED, ""
     k_ctrl = 0
+    next_progress = 0.0
     # one errstate for the whole flight (entering one costs microseconds): a non-finite
     # command is replaced by the guard and a non-finite state ends the run
     with np.errstate(all="ignore"):
@@ -192,6 +198,9 @@ def simulate(
             t = k_ctrl * ctrl_period
             if t >= duration - TIME_TOL or t >= t_end:
                 break
+            if progress is not None and t >= next_progress:
+                progress(t)
+                next_progress = t + PROGRESS_PERIOD
             session.advance_to(t)
             _close_row(log, row, session)
             truth = session.state.vehicle()
