@@ -16,7 +16,7 @@
 
 ``BAG`` is an MCAP file, a rosbag2 folder (``metadata.yaml``) or a sqlite3 ``.db3`` file
 (:func:`msg_bridge.bag.open_bag`). ``--namespace``, ``--pose-topic`` and ``--wrench-topic``
-say where the flight is (:class:`quadnn_tools.flight_bag.FlightTopics`). A bad bag (missing,
+say where the flight is (:class:`quadnn_tools.topics.FlightTopics`). A bad bag (missing,
 not a bag, truncated, corrupt, without the topic needed, undecodable type) prints one
 ``quadnn: error: FILE: [topic T: ]problem`` line and exits 2; notes (what a null metric needs)
 go to stderr.
@@ -34,7 +34,7 @@ from msg_bridge.interfaces import CLOCK, POSE, WRENCH
 
 
 def _topics(args: argparse.Namespace) -> Any:
-    from quadnn_tools.flight_bag import FlightTopics
+    from quadnn_tools.topics import FlightTopics
 
     return FlightTopics.resolve(args.namespace, pose=args.pose_topic, wrench=args.wrench_topic)
 

@@ -31,8 +31,6 @@ from __future__ import annotations
 
 import json
 import math
-import re
-from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -42,72 +40,11 @@ import yaml
 from msg_bridge import interfaces as ifc
 from msg_bridge.bag import Bag, BagError, open_bag
 from msg_bridge.encoding import RUN_RECORD
-from quadnn_core.config import ConfigError
 from quadnn_core.sim import ExitStatus, SimLog
+from quadnn_tools.topics import FlightTopics, candidates
 
 # the interfaces' default names
-POSE, WRENCH, REFERENCE = ifc.POSE.name, ifc.WRENCH.name, ifc.REFERENCE.name
-TRUTH, D_TRUE, D_HAT, STATUS = (ifc.GROUND_TRUTH.name, ifc.DISTURBANCE.name,
-                                ifc.DISTURBANCE_ESTIMATE.name, ifc.STATUS.name)
-
-
-_TOPIC_NAME = re.compile(r"/?[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*")
-
-
-def in_namespace(namespace: str, name: str) -> str:
-    """``name`` (absolute or relative) placed under ``namespace`` (``""``: the root)."""
-    parts = [x for x in (namespace.strip("/"), name.strip("/")) if x]
-    return "/" + "/".join(parts)
-
-
-def _checked_name(option: str, value: str) -> str:
-    if not _TOPIC_NAME.fullmatch(value):
-        raise ConfigError("", option, f"{value!r} is not a ROS name (tokens of letters, "
-                                      "digits and _, not starting with a digit, joined by /)")
-    return value
-
-
-@dataclass(frozen=True)
-class FlightTopics:
-    """The topics a flight is read from (defaults: :mod:`msg_bridge.interfaces`)."""
-
-    pose: str = POSE
-    wrench: str = WRENCH
-    reference: str = REFERENCE
-    truth: str = TRUTH
-    d_true: str = D_TRUE
-    d_hat: str = D_HAT
-    status: str = STATUS
-
-    @classmethod
-    def resolve(cls, namespace: str = "", *, pose: str | None = None,
-                wrench: str | None = None) -> FlightTopics:
-        """Every default under ``namespace``; ``pose`` / ``wrench`` as given when absolute,
-        under ``namespace`` when relative (``--namespace``, ``--pose-topic``,
-        ``--wrench-topic``). Raises :class:`ConfigError` for a name that is not a ROS name."""
-        if namespace:
-            _checked_name("--namespace", namespace)
-        out = cls(**{f.name: in_namespace(namespace, f.default) for f in fields(cls)})
-        for key, value in (("pose", pose), ("wrench", wrench)):
-            if value is not None:
-                _checked_name(f"--{key}-topic", value)
-                name = value if value.startswith("/") else in_namespace(namespace, value)
-                out = replace(out, **{key: name})
-        return out
-
-
-def candidates(bag: Bag, type_name: str, option: str, default: str = "") -> str:
-    """A hint naming the bag's topics of ``type_name`` and the option that picks one (and the
-    namespace, for a topic that is ``default`` under one)."""
-    found = bag.topics_of_type(type_name)
-    short = type_name.replace("/msg/", "/")
-    if not found:
-        return f"the bag has no {short} topic"
-    tail = "/" + default.strip("/")
-    spaces = sorted({t[:-len(tail)].strip("/") for t in found if default and t.endswith(tail)
-                     and t != tail})
-    ns = f"; or --namespace {' / '.join(spaces)}" if spaces else ""
-    return f"{short} topics in the bag: {', '.join(found)} ({option} picks one{ns})"
+POSE, WRENCH = ifc.POSE.name, ifc.WRENCH.name
 
 
 def _ns(stamp: Any) -> int:
@@ -589,6 +526,6 @@ def write_sim_bag(log: SimLog, path: Path | str, *, run: dict[str, Any] | None =
     return n
 
 
-__all__ = ["FlightTopics", "bag_metrics", "candidates", "commands_note", "describe",
-           "in_namespace", "plot_fig5", "plot_poses", "pose_stream", "read_flight",
-           "require_poses", "run_description", "window_note", "write_sim_bag"]
+__all__ = ["bag_metrics", "commands_note", "describe", "plot_fig5", "plot_poses",
+           "pose_stream", "read_flight", "require_poses", "run_description", "window_note",
+           "write_sim_bag"]

@@ -280,7 +280,7 @@ def check_bag(path: Path | str, *, overrides: Mapping[str, Any] | None = None,
     (parameters that do not build a configuration).
     """
     from msg_bridge.messages import pose_from_msg, wrench_to_msg
-    from quadnn_tools.flight_bag import candidates, in_namespace
+    from quadnn_tools.topics import candidates, in_namespace
 
     bag = open_bag(path)
     settings, topics, values, source, taken_ns = _settings_for(bag, params_file, overrides or {})
