@@ -9,18 +9,21 @@ A topic's :class:`QoS` is the profile its publishers offer; a subscriber uses it
 deeper queue where it must not drop a burst (the recorder's ``queue_depth``). History is
 always keep-last ``depth``.
 
-The names are absolute (``/mocap/pose``), as the nodes have always used them: a node started
-in a namespace still speaks on the global topics. Making them relative (so that a namespace
-moves a whole vehicle) is a later change: it changes the defaults, the params files and the
-recorded bags' topic names.
+Topic names are relative (``mocap/pose``), so ``--ros-args -r __ns:=/uav1`` moves a whole
+vehicle (``/uav1/mocap/pose``); ``/clock`` and ``/parameter_events`` are global. In the root
+namespace they resolve to the names the nodes have always used (``/mocap/pose``), so bags
+recorded before keep their topics. A tool reading a bag looks a relative name up under any one
+namespace (:func:`find_topic`).
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
+from fnmatch import fnmatchcase
 
 from quadnn_core.config import param
-from quadnn_core.control.settings import NODE_NAME
+from quadnn_core.control.settings import BODY_FRAME, NODE_NAME, WORLD_FRAME
 
 # -- node names --------------------------------------------------------------------------------
 
@@ -28,15 +31,71 @@ from quadnn_core.control.settings import NODE_NAME
 #: module (it is the lower layer), so the one literal lives in quadnn_core.control.settings.
 CONTROLLER_NODE = NODE_NAME
 SIM_NODE = "quadnn_sim"
+#: The sim's frames (REP-103): poses in WORLD_FRAME (ENU), the body BODY_FRAME (FLU). The
+#: controller's ``frame_id`` defaults to WORLD_FRAME (the core's literal: it names the default).
+WORLD, BODY = WORLD_FRAME, BODY_FRAME
 RECORDER_NODE = "quadnn_recorder"
 #: The node ``quadnn replay BAG`` (without ``--check``) publishes the bag from.
 REPLAY_NODE = "quadnn_replay"
 
 
-def fully_qualified(node: str) -> str:
-    """``/name`` of a node in the root namespace (how parameter services and
-    ``/parameter_events`` name it)."""
-    return f"/{node}"
+def fully_qualified(node: str, namespace: str = "/") -> str:
+    """``/ns/name`` of a node (how parameter services and ``/parameter_events`` name it)."""
+    return resolve(node, namespace)
+
+
+def params_key(node: str) -> str:
+    """The ``--params-file`` key of a node under any namespace (``/**/quadnn_controller``)."""
+    return f"/**/{node}"
+
+
+def key_matches(key: str, fqn: str) -> bool:
+    """Whether a ``--params-file`` node key applies to the node ``fqn`` (``/ns/name``), as rcl
+    reads it: a key without a leading ``/`` is in the root namespace, ``*`` stands for one
+    name token and ``**`` for any number of them (``/**``, ``/**/name``, ``/uav*/name``)."""
+    want = [t for t in (key if key.startswith("/") else f"/{key}").split("/") if t]
+    have = [t for t in fqn.split("/") if t]
+
+    def match(i: int, j: int) -> bool:
+        if i == len(want):
+            return j == len(have)
+        if want[i] == "**":
+            return any(match(i + 1, k) for k in range(j, len(have) + 1))
+        return j < len(have) and fnmatchcase(have[j], want[i]) and match(i + 1, j + 1)
+
+    return match(0, 0)
+
+
+def resolve(name: str, namespace: str = "/") -> str:
+    """A relative topic or node name under ``namespace`` (an absolute one is kept)."""
+    if name.startswith("/"):
+        return name
+    return f"{namespace.rstrip('/')}/{name}"
+
+
+def namespace_of(fqn: str) -> str:
+    """The namespace of a fully qualified name (``/uav1/quadnn_controller`` -> ``/uav1``)."""
+    head = fqn.rsplit("/", 1)[0]
+    return head or "/"
+
+
+def find_topic(available: Iterable[str], name: str) -> str | None:
+    """The recorded topic ``name`` denotes: an absolute name exactly; a relative one as
+    ``/name`` or, failing that, under exactly one namespace (``/uav1/name``).
+
+    ``None`` when nothing matches; ``ValueError`` naming the candidates when a relative name
+    matches under several namespaces.
+    """
+    have = set(available)
+    if name.startswith("/"):
+        return name if name in have else None
+    if f"/{name}" in have:
+        return f"/{name}"
+    under = sorted(t for t in have if t.endswith(f"/{name}"))
+    if len(under) > 1:
+        raise ValueError(f"topic {name!r} is recorded under several namespaces "
+                         f"({', '.join(under)}): name one")
+    return under[0] if under else None
 
 
 # -- QoS ---------------------------------------------------------------------------------------
@@ -80,26 +139,29 @@ class Topic:
 
 # -- topics ------------------------------------------------------------------------------------
 
-POSE = Topic("/mocap/pose", "geometry_msgs/msg/PoseStamped", SENSOR_DATA,
+POSE = Topic("mocap/pose", "geometry_msgs/msg/PoseStamped", SENSOR_DATA,
              "mocap poses, world ENU / body FLU, stamped with the capture time (controller in, "
              "sim out); keep-last 10 bounds the controller's queue under a flood")
-WRENCH = Topic("/cmd/wrench", "geometry_msgs/msg/WrenchStamped", QoS(RELIABLE, 1),
+WRENCH = Topic("cmd/wrench", "geometry_msgs/msg/WrenchStamped", QoS(RELIABLE, 1),
                "the controller's command, body FLU: force.z = collective thrust T [N], torque "
                "[N m] (controller out, sim in); keep-last 1: only the newest command counts")
-REFERENCE = Topic("/quadnn/reference", "geometry_msgs/msg/PoseStamped", QoS(RELIABLE, 10),
+REFERENCE = Topic("quadnn/reference", "geometry_msgs/msg/PoseStamped", QoS(RELIABLE, 10),
                   "the controller's reference pose, world ENU")
-DISTURBANCE_ESTIMATE = Topic("/quadnn/disturbance_estimate", "geometry_msgs/msg/Vector3Stamped",
+DISTURBANCE_ESTIMATE = Topic("quadnn/disturbance_estimate", "geometry_msgs/msg/Vector3Stamped",
                              QoS(RELIABLE, 10), "the NN output d_hat, world ENU [m/s^2]")
-STATUS = Topic("/quadnn/status", "diagnostic_msgs/msg/DiagnosticArray", QoS(RELIABLE, 10),
+STATUS = Topic("quadnn/status", "diagnostic_msgs/msg/DiagnosticArray", QoS(RELIABLE, 10),
                "the controller's diagnostics at 2 Hz")
-TICK = Topic("/quadnn/tick", "sensor_msgs/msg/TimeReference", QoS(RELIABLE, 10),
+TICK = Topic("quadnn/tick", "sensor_msgs/msg/TimeReference", QoS(RELIABLE, 10),
              "at every command: header.stamp = the command's stamp, time_ref = stamp of the "
              "newest pose it used, source = '<node> config <k>' (quadnn replay --check)")
-GROUND_TRUTH = Topic("/sim/ground_truth", "nav_msgs/msg/Odometry", QoS(RELIABLE, 100),
+GROUND_TRUTH = Topic("sim/ground_truth", "nav_msgs/msg/Odometry", QoS(RELIABLE, 100),
                      "the sim's true state at each control tick: pose world ENU, twist body FLU")
-DISTURBANCE = Topic("/sim/disturbance", "geometry_msgs/msg/Vector3Stamped", QoS(RELIABLE, 100),
+DISTURBANCE = Topic("sim/disturbance", "geometry_msgs/msg/Vector3Stamped", QoS(RELIABLE, 100),
                     "the true lumped disturbance d of eq. (8) w.r.t. the controller's model, "
                     "world ENU [m/s^2]")
+SIM_STATUS = Topic("sim/status", "diagnostic_msgs/msg/DiagnosticArray", QoS(RELIABLE, 10),
+                   "the sim's diagnostics at 2 Hz wall: lag behind the wall clock, real-time "
+                   "factor, commands received and their age per vehicle")
 CLOCK = Topic("/clock", "rosgraph_msgs/msg/Clock", QoS(RELIABLE, 100),
               "sim time, published by the sim (lockstep and realtime) or by quadnn replay "
               "--clock; a reliable publisher also serves rclpy's best-effort clock subscription")
@@ -110,14 +172,19 @@ PARAMETER_EVENTS = Topic("/parameter_events", "rcl_interfaces/msg/ParameterEvent
 
 #: Every quadnn topic (the recorder's default ``topics``).
 TOPICS: tuple[Topic, ...] = (POSE, WRENCH, REFERENCE, DISTURBANCE_ESTIMATE, STATUS, TICK,
-                             GROUND_TRUTH, DISTURBANCE, CLOCK, PARAMETER_EVENTS)
+                             GROUND_TRUTH, DISTURBANCE, SIM_STATUS, CLOCK, PARAMETER_EVENTS)
 #: What the controller publishes (the closed loop's recorder waits for these first).
 CONTROLLER_OUTPUTS: tuple[Topic, ...] = (WRENCH, REFERENCE, DISTURBANCE_ESTIMATE, STATUS, TICK)
 
 
 def by_name(name: str) -> Topic | None:
-    """The quadnn topic of that (default) name, ``None`` for any other topic."""
-    return next((t for t in TOPICS if t.name == name), None)
+    """The quadnn topic of that (default) name, ``None`` for any other topic; a resolved name
+    (``/mocap/pose``, ``/uav1/mocap/pose``) finds its topic too."""
+    exact = next((t for t in TOPICS if t.name == name), None)
+    if exact is not None or not name.startswith("/"):
+        return exact
+    return next((t for t in TOPICS if not t.name.startswith("/")
+                 and name.endswith(f"/{t.name}")), None)
 
 
 # -- the controller's topic parameters ---------------------------------------------------------
@@ -144,6 +211,7 @@ class TopicNames:
 
 __all__ = [
     "BEST_EFFORT",
+    "BODY",
     "CLOCK",
     "CONTROLLER_NODE",
     "CONTROLLER_OUTPUTS",
@@ -158,16 +226,23 @@ __all__ = [
     "REPLAY_NODE",
     "SENSOR_DATA",
     "SIM_NODE",
+    "SIM_STATUS",
     "STATUS",
     "TICK",
     "TOPICS",
     "TOPICS_PREFIX",
     "TRANSIENT_LOCAL",
     "VOLATILE",
+    "WORLD",
     "WRENCH",
     "QoS",
     "Topic",
     "TopicNames",
     "by_name",
+    "find_topic",
     "fully_qualified",
+    "key_matches",
+    "namespace_of",
+    "params_key",
+    "resolve",
 ]

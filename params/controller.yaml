@@ -1,7 +1,9 @@
 # quadnn controller node parameters (ROS 2 --params-file format). Paper Table I values.
 # Doubles are written with a decimal point (rclpy refuses an int for a double parameter).
 # Frames: NED inertial, FRD body (the node converts from REP-103 ENU/FLU at its edge).
-quadnn_controller:
+# Keyed "/**/quadnn_controller": the node of that name in any namespace (-r __ns:=/uav1);
+# "/**" would apply to every node, "quadnn_controller" only to the one in the root namespace.
+/**/quadnn_controller:
   ros__parameters:
     controller: nn                    # nn | nn_off | ia | gnn
     control_rate: 45.0                # Hz, command timer on the node clock (use_sim_time aware)
@@ -10,6 +12,7 @@ quadnn_controller:
     trigger: timer                    # timer (deterministic; lockstep sim) | pose (real vehicle:
                                       #   compute on the first pose after a tick is due)
     pose_wait: 0.015                  # s, trigger pose: fall back to the timer after this
+    frame_id: world                   # poses in another frame are rejected (frame_id); '' = any
     failsafe:                         # quadnn_core.failsafe (NOMINAL / HOLD / DISARMED)
       stale_timeout: 0.1              # s, newest accepted pose older than this -> HOLD
       disarm_timeout: 2.0             # s, older than this -> DISARMED (zero thrust until ~/reset)
@@ -25,12 +28,12 @@ quadnn_controller:
     limits:                           # quadnn_core.guards.OutputLimits (X layout, 1.363 N rotors)
       thrust_max: 5.4519075           # N, T clamped to [0, thrust_max]
       torque_max: [0.19275403818258985, 0.19275403818258985, 0.04361526]  # N m, |tau_i| <= this
-    topics:                           # read-only
-      pose: /mocap/pose               # geometry_msgs/PoseStamped in (sensor-data QoS)
-      wrench: /cmd/wrench             # geometry_msgs/WrenchStamped out (FLU; reliable, keep-last 1)
-      reference: /quadnn/reference    # geometry_msgs/PoseStamped out (ENU)
-      disturbance: /quadnn/disturbance_estimate  # Vector3Stamped, d_hat, ENU, m/s^2
-      status: /quadnn/status          # diagnostic_msgs/DiagnosticArray, 2 Hz
+    topics:                           # read-only; relative: under the node's namespace
+      pose: mocap/pose                # geometry_msgs/PoseStamped in (sensor-data QoS)
+      wrench: cmd/wrench              # geometry_msgs/WrenchStamped out (FLU; reliable, keep-last 1)
+      reference: quadnn/reference     # geometry_msgs/PoseStamped out (ENU)
+      disturbance: quadnn/disturbance_estimate  # Vector3Stamped, d_hat, ENU, m/s^2
+      status: quadnn/status           # diagnostic_msgs/DiagnosticArray, 2 Hz
     reference:                        # t_ref = node clock - stamp of the first accepted pose
       type: hover                     # clelia | hover | figure8 | descend_climb
       # Flat union of every trajectory's fields; only those of `type` are used. NED, SI.

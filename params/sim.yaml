@@ -1,5 +1,6 @@
 # quadnn sim node / simulator parameters (ROS 2 --params-file format). NED inertial, FRD body.
-quadnn_sim:
+# Keyed "/**/quadnn_sim": the node of that name in any namespace.
+/**/quadnn_sim:
   ros__parameters:
     airframe:
       mass: 0.247                     # kg (true vehicle)

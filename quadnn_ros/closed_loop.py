@@ -40,7 +40,13 @@ from typing import Any
 
 import yaml
 
-from msg_bridge.interfaces import CONTROLLER_NODE, CONTROLLER_OUTPUTS, RECORDER_NODE, SIM_NODE
+from msg_bridge.interfaces import (
+    CONTROLLER_NODE,
+    CONTROLLER_OUTPUTS,
+    RECORDER_NODE,
+    SIM_NODE,
+    params_key,
+)
 from quadnn_core.config import ConfigError, specs, to_mapping
 from quadnn_core.controllers.nn_config import VehicleModel
 from quadnn_core.controllers.registry import CONTROLLERS, make_controller
@@ -147,7 +153,8 @@ def write_params_files(run: RunConfig, files: LoopFiles, *, controller: str, see
     for path, node, params in ((files.controller_yaml, CONTROLLER_NODE, ctrl),
                                (files.sim_yaml, SIM_NODE, sim),
                                (files.recorder_yaml, RECORDER_NODE, rec)):
-        path.write_text(yaml.safe_dump({node: {"ros__parameters": params}}, sort_keys=False))
+        path.write_text(yaml.safe_dump({params_key(node): {"ros__parameters": params}},
+                                       sort_keys=False))
 
 
 # -- processes ---------------------------------------------------------------------------------

@@ -19,7 +19,7 @@ import yaml
 from rosgraph_msgs.msg import Clock
 
 from msg_bridge.bag import Bag, BagError, BagMessage, message_class, open_bag
-from msg_bridge.interfaces import BEST_EFFORT, CLOCK, RELIABLE, REPLAY_NODE, QoS
+from msg_bridge.interfaces import BEST_EFFORT, CLOCK, RELIABLE, REPLAY_NODE, QoS, find_topic
 from quadnn_core.config import ConfigError
 from quadnn_ros.qos import profile
 
@@ -60,7 +60,10 @@ def play_bag(path: Path | str, *, rate: float = 1.0, topics: Sequence[str] | Non
         raise ConfigError("--rate", "rate", f"{rate!r} must be > 0")
     bag = open_bag(path)
     types = bag.topics()
-    chosen = list(types) if not topics else list(topics)
+    try:  # a relative name finds its topic under any one namespace
+        chosen = list(types) if not topics else [find_topic(types, t) or t for t in topics]
+    except ValueError as exc:
+        raise BagError(bag.path, str(exc)) from None
     for t in chosen:
         if t not in types:
             raise BagError(bag.path, f"not in the bag (topics: {', '.join(sorted(types))})", t)

@@ -34,10 +34,19 @@ from msg_bridge.bag import Bag, BagError, open_bag
 from msg_bridge.encoding import RUN_RECORD
 from quadnn_core.sim import ExitStatus, SimLog
 
-# the interfaces' default names
+# the interfaces' default names, looked up in a bag under any one namespace (in_bag)
 POSE, WRENCH, REFERENCE = ifc.POSE.name, ifc.WRENCH.name, ifc.REFERENCE.name
 TRUTH, D_TRUE, D_HAT, STATUS = (ifc.GROUND_TRUTH.name, ifc.DISTURBANCE.name,
                                 ifc.DISTURBANCE_ESTIMATE.name, ifc.STATUS.name)
+
+
+def in_bag(bag: Bag, name: str) -> str:
+    """The recorded topic a default name denotes (``/mocap/pose``, ``/uav1/mocap/pose``);
+    its root-namespace name when the bag has none. BagError if several namespaces have it."""
+    try:
+        return ifc.find_topic(bag.topics(), name) or ifc.resolve(name)
+    except ValueError as exc:
+        raise BagError(bag.path, str(exc), name) from None
 
 
 def _ns(stamp: Any) -> int:
@@ -75,7 +84,7 @@ def _estimated_states(bag: Bag, stamps: list[int]) -> dict[int, Any]:
     except BagError:
         pass
     est = PoseEstimator(params)
-    poses = sorted(bag.messages([POSE]), key=lambda m: (m.publish_time, m.index))
+    poses = sorted(bag.messages([in_bag(bag, POSE)]), key=lambda m: (m.publish_time, m.index))
     out: dict[int, Any] = {}
     j = 0
     for s in stamps:
@@ -104,33 +113,35 @@ def read_flight(path: Path | str) -> tuple[SimLog, dict[str, int]]:
 
     bag = open_bag(path)
     counts = bag.counts()
-    bag.require(WRENCH, "the controller's commands: one row per command")
+    pose_t, wrench_t, ref_t, truth_t, d_true_t, d_hat_t, status_t = (
+        in_bag(bag, n) for n in (POSE, WRENCH, REFERENCE, TRUTH, D_TRUE, D_HAT, STATUS))
+    bag.require(wrench_t, "the controller's commands: one row per command")
     cmds: dict[int, Any] = {}
-    for m in bag.messages([WRENCH]):
+    for m in bag.messages([wrench_t]):
         _t, cmd = wrench_from_msg(bag.decode(m))
         cmds[m.publish_time] = cmd
     stamps = sorted(cmds)
-    if counts.get(TRUTH, 0):
+    if counts.get(truth_t, 0):
         truth = {m.publish_time: odometry_from_msg(bag.decode(m))[1]
-                 for m in bag.messages([TRUTH])}
+                 for m in bag.messages([truth_t])}
         source = "ground truth"
-    elif counts.get(POSE, 0):
+    elif counts.get(pose_t, 0):
         truth = _estimated_states(bag, stamps)
         source = "mocap (estimator)"
     else:
-        bag.require(TRUTH, f"the vehicle state (or mocap poses on {POSE})")
+        bag.require(truth_t, f"the vehicle state (or mocap poses on {pose_t})")
         raise AssertionError("unreachable")
-    ref = {m.publish_time: pose_from_msg(bag.decode(m))[1] for m in bag.messages([REFERENCE])} \
-        if counts.get(REFERENCE, 0) else {}
+    ref = {m.publish_time: pose_from_msg(bag.decode(m))[1] for m in bag.messages([ref_t])} \
+        if counts.get(ref_t, 0) else {}
 
     def vectors(topic: str) -> dict[int, np.ndarray]:
         if not counts.get(topic, 0):
             return {}
         return {m.publish_time: vector_from_msg(bag.decode(m))[1] for m in bag.messages([topic])}
 
-    d_true, d_hat = vectors(D_TRUE), vectors(D_HAT)
+    d_true, d_hat = vectors(d_true_t), vectors(d_hat_t)
     theta: list[tuple[int, list[float]]] = []
-    for m in bag.messages([STATUS]) if counts.get(STATUS, 0) else ():
+    for m in bag.messages([status_t]) if counts.get(status_t, 0) else ():
         for st in bag.decode(m).status:
             kv = {v.key: v.value for v in st.values}
             if "theta_norms" in kv:
@@ -317,7 +328,7 @@ def write_sim_bag(log: SimLog, path: Path | str, *, run: dict[str, Any] | None =
             if np.isfinite(log.d_true[i]).all():
                 msgs.append((ifc.DISTURBANCE, vector_to_msg(t, log.d_true[i])))
             for topic, msg in msgs:
-                w.write_message(topic.name, topic.type, msg, ns, ns)
+                w.write_message(ifc.resolve(topic.name), topic.type, msg, ns, ns)
                 n += 1
         w.finish()
     return n

@@ -16,7 +16,13 @@ from typing import Any
 
 import yaml
 
-from msg_bridge.interfaces import CONTROLLER_NODE, SIM_NODE
+from msg_bridge.interfaces import (
+    CONTROLLER_NODE,
+    SIM_NODE,
+    fully_qualified,
+    key_matches,
+    params_key,
+)
 from quadnn_core.airframe import AirframeParams
 from quadnn_core.config import ConfigError, from_mapping
 from quadnn_core.sim import SimConfig
@@ -54,19 +60,25 @@ def read_yaml(path: Path) -> Any:
 
 
 def load_params_file(path: Path, node: str) -> dict[str, Any]:
-    """The ``ros__parameters`` block for ``node`` (or ``/**``) of a ROS params file."""
+    """The ``ros__parameters`` of ``node`` (in the root namespace) in a ROS params file: every
+    block whose key applies to it (``node``, ``/node``, ``/**``, ``/**/node``, ...; see
+    :func:`msg_bridge.interfaces.key_matches`), merged in file order as rcl does."""
     doc = read_yaml(path)
     if not isinstance(doc, Mapping):
         raise ConfigError(str(path), "<file>", "expected a mapping of node names")
-    for key in (node, f"/{node}", "/**"):
-        block = doc.get(key)
-        if block is not None:
-            if not isinstance(block, Mapping) or not isinstance(
-                block.get("ros__parameters"), Mapping
-            ):
-                raise ConfigError(str(path), key, "expected a 'ros__parameters' mapping")
-            return dict(block["ros__parameters"])
-    raise ConfigError(str(path), node, f"no parameters for node '{node}' (nor '/**')")
+    out: dict[str, Any] | None = None
+    for key, block in doc.items():
+        if not key_matches(str(key), fully_qualified(node)):
+            continue
+        if not isinstance(block, Mapping) or not isinstance(block.get("ros__parameters"),
+                                                              Mapping):
+            raise ConfigError(str(path), str(key), "expected a 'ros__parameters' mapping")
+        out = deep_merge(out or {}, block["ros__parameters"])
+    if out is None:
+        raise ConfigError(str(path), node, f"no parameters for node '{node}' (keys: "
+                                           f"{', '.join(map(str, doc)) or 'none'}; expected "
+                                           f"'{params_key(node)}' or '/**')")
+    return out
 
 
 def deep_merge(base: Mapping[str, Any], overlay: Mapping[str, Any]) -> dict[str, Any]:

@@ -41,6 +41,7 @@ file, topic or key).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
@@ -56,7 +57,12 @@ from msg_bridge.interfaces import (
     PARAMETER_EVENTS,
     TOPICS_PREFIX,
     TopicNames,
+    find_topic,
     fully_qualified,
+    key_matches,
+    namespace_of,
+    params_key,
+    resolve,
 )
 from quadnn_core.config import ConfigError, ParamSpec, flatten, from_mapping, specs
 from quadnn_core.control.loop import ControlLoop, TickOutput
@@ -80,8 +86,21 @@ SAME_CLOCK_NS = 1_000_000_000
 
 # -- parameters ---------------------------------------------------------------------------------
 
-def recorded_parameters(bag: Bag, node: str = CONTROLLER_FQN) -> tuple[dict[str, Any], int]:
-    """The parameters the recorder stored for ``node`` and the recorder clock then (ns)."""
+def controller_fqn(bag: Bag) -> str:
+    """The full name of the controller whose parameters the bag stores: ``/quadnn_controller``
+    or the one controller stored under a namespace (``/uav1/quadnn_controller``)."""
+    stored = [k.removeprefix(PARAMETERS_RECORD) for k in bag.metadata
+              if k.startswith(PARAMETERS_RECORD)]
+    if CONTROLLER_FQN in stored:
+        return CONTROLLER_FQN
+    under = [n for n in stored if key_matches(params_key(CONTROLLER_NODE), n)]
+    return under[0] if len(under) == 1 else CONTROLLER_FQN
+
+
+def recorded_parameters(bag: Bag, node: str | None = None) -> tuple[dict[str, Any], int]:
+    """The parameters the recorder stored for ``node`` (default :func:`controller_fqn`) and
+    the recorder clock then (ns)."""
+    node = controller_fqn(bag) if node is None else node
     record = bag.metadata.get(f"{PARAMETERS_RECORD}{node}")
     if record is None:
         have = ", ".join(k.removeprefix(PARAMETERS_RECORD) for k in bag.metadata
@@ -100,17 +119,20 @@ def recorded_parameters(bag: Bag, node: str = CONTROLLER_FQN) -> tuple[dict[str,
     return values, stamp
 
 
-def params_yaml(bag: Bag, node: str = CONTROLLER_FQN) -> str:
+def params_yaml(bag: Bag, node: str | None = None) -> str:
     """The parameters stored for ``node`` as a ROS 2 ``--params-file`` (``quadnn bag params``):
     start the node with exactly the configuration the bag was flown with (rclpy's own
     ``start_type_description_service`` and ``qos_overrides.*`` are left out)."""
     from quadnn_core.control.settings import ROS_OWN_PARAMETERS, nest
 
+    node = controller_fqn(bag) if node is None else node
     values, _ = recorded_parameters(bag, node)
     keep = {k: v for k, v in values.items()
             if not k.startswith("qos_overrides.") and
             (k not in ROS_OWN_PARAMETERS or k == "use_sim_time")}
-    return yaml.safe_dump({node.lstrip("/"): {"ros__parameters": nest(keep)}}, sort_keys=False)
+    # keyed for the node under any namespace, as the shipped params files are
+    return yaml.safe_dump({params_key(node.rsplit("/", 1)[-1]): {"ros__parameters": nest(keep)}},
+                          sort_keys=False)
 
 
 def params_file_values(path: Path, node: str = CONTROLLER_NODE) -> dict[str, Any]:
@@ -118,13 +140,16 @@ def params_file_values(path: Path, node: str = CONTROLLER_NODE) -> dict[str, Any
     from quadnn_tools.params_files import read_yaml
 
     doc = read_yaml(path)
-    block = doc.get(node) or doc.get(f"/{node}") or doc.get("/**") if isinstance(doc, dict) \
-        else None
-    params = block.get("ros__parameters") if isinstance(block, dict) else None
-    if not isinstance(params, dict):
-        raise ConfigError(str(path), node, "no '<node>: ros__parameters:' block for the "
-                                           "controller")
-    return flatten(params)
+    blocks = [b for k, b in doc.items() if key_matches(str(k), fully_qualified(node))] \
+        if isinstance(doc, dict) else []
+    params = [b.get("ros__parameters") for b in blocks if isinstance(b, dict)]
+    if not params or not all(isinstance(b, dict) for b in params):
+        raise ConfigError(str(path), node, f"no '{params_key(node)}: ros__parameters:' block "
+                                           "for the controller")
+    out: dict[str, Any] = {}
+    for b in params:
+        out.update(flatten(b))
+    return out
 
 
 def declared_specs() -> dict[str, ParamSpec]:
@@ -252,18 +277,36 @@ def _fields(msg: Any) -> tuple[float, ...]:
     return (f.x, f.y, f.z, t.x, t.y, t.z)
 
 
+def bag_topics(bag: Bag, topics: TopicNames, namespace: str | None) -> TopicNames:
+    """The controller's topic names as the bag recorded them: relative ones resolved in the
+    controller's ``namespace``, or (None: unknown) found under any one namespace."""
+    def one(name: str) -> str:
+        if namespace is not None:
+            return resolve(name, namespace)
+        try:
+            return find_topic(bag.topics(), name) or resolve(name)
+        except ValueError as exc:
+            raise BagError(bag.path, str(exc), name) from None
+
+    return TopicNames(**{k: one(v) for k, v in dataclasses.asdict(topics).items()})
+
+
 def _settings_for(bag: Bag, params_file: Path | None, overrides: Mapping[str, Any]
-                  ) -> tuple[Settings, TopicNames, dict[str, Any], str, int]:
+                  ) -> tuple[Settings, TopicNames, dict[str, Any], str, int, str]:
+    fqn = controller_fqn(bag)
     if params_file is not None:
         values, taken_ns, source = params_file_values(params_file), 0, str(params_file)
+        namespace = None
     else:
-        values, taken_ns = recorded_parameters(bag)
-        source = f"{bag.path} (metadata {PARAMETERS_RECORD}{CONTROLLER_FQN})"
+        values, taken_ns = recorded_parameters(bag, fqn)
+        source = f"{bag.path} (metadata {PARAMETERS_RECORD}{fqn})"
+        namespace = namespace_of(fqn)
     values = {**values, **overrides}
     if overrides:
         source += " with " + ", ".join(f"{k}={v!r}" for k, v in overrides.items())
     topics, values = split_topics(values, source=source)
-    return settings_from_values(values, source=source), topics, values, source, taken_ns
+    return (settings_from_values(values, source=source), bag_topics(bag, topics, namespace),
+            values, source, taken_ns, fqn)
 
 
 def check_bag(path: Path | str, *, overrides: Mapping[str, Any] | None = None,
@@ -277,15 +320,15 @@ def check_bag(path: Path | str, *, overrides: Mapping[str, Any] | None = None,
     from msg_bridge.messages import pose_from_msg, wrench_to_msg
 
     bag = open_bag(path)
-    settings, topics, values, source, taken_ns = _settings_for(bag, params_file, overrides or {})
+    settings, topics, values, source, taken_ns, fqn = _settings_for(bag, params_file,
+                                                                    overrides or {})
     bag.require(topics.pose, "the mocap poses the controller flew on")
     bag.require(topics.wrench, "the commands to compare")
     report = CheckReport(bag.path, topics.wrench, source, atol, rtol)
     events = [] if params_file is not None else \
-        [e for e in _param_events(bag, CONTROLLER_FQN) if e[0] > taken_ns]
+        [e for e in _param_events(bag, fqn) if e[0] > taken_ns]
     if events:
-        report.notes.append(f"applying {len(events)} recorded parameter change(s) of "
-                            f"{CONTROLLER_FQN}")
+        report.notes.append(f"applying {len(events)} recorded parameter change(s) of {fqn}")
     loop = ControlLoop.from_settings(settings)
     # which poses each tick had: the node's /quadnn/tick (exact), else their stamps (lockstep)
     # per tick, in the node's order: (stamp ns, newest pose stamp ns, live changes accepted)
@@ -334,14 +377,15 @@ def check_bag(path: Path | str, *, overrides: Mapping[str, Any] | None = None,
                              structural=names["structural"], estimator_names=names["estimator"])
         while j < len(poses) and poses[j].publish_time <= upto:
             m = poses[j]
-            stamp, p, q = pose_from_msg(bag.decode(m), ned=loop.settings.node.mocap_is_ned)
+            msg = bag.decode(m)
+            stamp, p, q = pose_from_msg(msg, ned=loop.settings.node.mocap_is_ned)
             # the node's clock at the receipt: the recorder's receive time if on the stamps'
             # clock, kept between the previous tick and this one (the node took the pose
             # then; the recorder's clock may lag or lead the node's)
             now = m.log_time if abs(m.log_time - m.publish_time) < SAME_CLOCK_NS else \
                 m.publish_time
             t_prev = min(max(now, t_prev), t_ns)
-            loop.on_pose(t_prev * 1e-9, stamp, p, q)
+            loop.on_pose(t_prev * 1e-9, stamp, p, q, msg.header.frame_id)
             j += 1
         t_prev = max(t_prev, t_ns)
         t = t_ns * 1e-9  # the node's own expression for its clock
@@ -365,5 +409,5 @@ def check_bag(path: Path | str, *, overrides: Mapping[str, Any] | None = None,
     return report
 
 
-__all__ = ["CheckReport", "Mismatch", "check_bag", "params_yaml", "parse_overrides",
-           "recorded_parameters"]
+__all__ = ["CheckReport", "Mismatch", "bag_topics", "check_bag", "controller_fqn", "params_yaml",
+           "parse_overrides", "recorded_parameters"]

@@ -102,11 +102,12 @@ def write_params(path: Path, overrides: Mapping[str, Any] | None = None, *,
     """A params file: the shipped controller.yaml (+ the node block) with ``overrides`` merged
     into ``ros__parameters``."""
     shipped = yaml.safe_load((REPO / "params" / "controller.yaml").read_text())
-    params = shipped[NODE]["ros__parameters"]
+    params = shipped[ifc.params_key(NODE)]["ros__parameters"]
     if node_params:
         params = deep_merge(params, yaml.safe_load(NODE_PARAMS_YAML))
     params = deep_merge(params, overrides or {})
-    path.write_text(yaml.safe_dump({NODE: {"ros__parameters": params}}, sort_keys=False))
+    path.write_text(yaml.safe_dump({ifc.params_key(NODE): {"ros__parameters": params}},
+                               sort_keys=False))
     return path
 
 

@@ -113,6 +113,7 @@ class InProcessRig:
         self.pose_enu: tuple[float, ...] = (0.0, 0.0, 1.0)
         self.pose_q: tuple[float, ...] = (0.0, 0.0, 0.0, 1.0)
         self.publish_poses = False
+        self.pose_frame = ifc.WORLD  # header.frame_id of the poses
         self.poses_sent = 0
         #: poses published in the latest step (after its timers: a status then does not count
         #: them yet)
@@ -275,7 +276,7 @@ class InProcessRig:
 
         msg = self._PoseStamped()
         msg.header.stamp = Time(sec=t_ns // 1_000_000_000, nanosec=t_ns % 1_000_000_000)
-        msg.header.frame_id = "world"
+        msg.header.frame_id = self.pose_frame
         msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = (float(c) for c in pos)
         o = msg.pose.orientation
         o.x, o.y, o.z, o.w = (float(c) for c in q)

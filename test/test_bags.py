@@ -36,6 +36,11 @@ DATA = Path(__file__).resolve().parent / "data"
 GOLDEN = {c: DATA / f"golden_{c}.mcap" for c in CONTROLLERS}
 
 
+
+def bag_name(topic: ifc.Topic) -> str:
+    """A quadnn topic as a root-namespace node records it."""
+    return ifc.resolve(topic.name)
+
 def quadnn(*args: str) -> int:
     from quadnn_tools.cli import main
 
@@ -73,7 +78,7 @@ def test_changing_one_gain_fails_the_check_naming_the_first_message(
         controller: str, gain: str, capsys: pytest.CaptureFixture[str]) -> None:
     assert quadnn("replay", GOLDEN[controller], "--check", "--set", gain) == 1
     out = capsys.readouterr().out
-    assert "FAIL" in out and f"first: {ifc.WRENCH.name} message #" in out, out
+    assert "FAIL" in out and f"first: {bag_name(ifc.WRENCH)} message #" in out, out
     assert "recomputed" in out and "recorded" in out
     assert gain.split("=")[0] in out  # the report says which parameters it used
 
@@ -88,7 +93,7 @@ def test_a_tighter_tolerance_is_honoured_and_the_default_is_stated(
     # given a copy of the bag with one recorded command moved by 1e-7 N m (far above any
     # machine's last bits, far below a control effect)
     nudged = tmp_path / "nudged.mcap"
-    _rewrite(GOLDEN["nn"], nudged, edit=_nudge(ifc.WRENCH.name, 200, "torque.x", 1e-7))
+    _rewrite(GOLDEN["nn"], nudged, edit=_nudge(bag_name(ifc.WRENCH), 200, "torque.x", 1e-7))
     # then the default tolerance fails naming that message and field, a tolerance above the
     # nudge passes it, one just below it fails again: the tolerance given is the one used
     report = check_bag(nudged)
@@ -131,7 +136,8 @@ def test_every_reader_reads_the_golden_bags_message_for_message() -> None:
                 theirs[conn.topic] += 1
         assert theirs == ours
         assert Counter(m.channel.topic for m in read_ros2_messages(str(bag_path))) == ours
-        assert {ifc.POSE.name, ifc.WRENCH.name, ifc.TICK.name, ifc.GROUND_TRUTH.name} <= set(ours)
+        assert {bag_name(t) for t in (ifc.POSE, ifc.WRENCH, ifc.TICK, ifc.GROUND_TRUTH)} <= \
+            set(ours)
 
 
 def test_golden_bags_store_the_controller_parameters_and_the_run() -> None:
@@ -279,10 +285,10 @@ def _nudge(topic: str, index: int, name: str, delta: float) -> Callable[[Any, An
 def test_a_bag_without_the_pose_topic_names_the_topic(tmp_path: Path,
                                                       capsys: pytest.CaptureFixture[str]) -> None:
     bag = tmp_path / "nopose.mcap"
-    _copy_without(GOLDEN["nn"], bag, ifc.POSE.name)
+    _copy_without(GOLDEN["nn"], bag, bag_name(ifc.POSE))
     assert quadnn("replay", bag, "--check") == 2
     line = error_line(capsys)
-    assert str(bag) in line and f"topic {ifc.POSE.name}" in line and "no messages" in line
+    assert str(bag) in line and f"topic {bag_name(ifc.POSE)}" in line and "no messages" in line
 
 
 def test_a_flight_without_ground_truth_is_measured_from_the_mocap(
@@ -290,7 +296,7 @@ def test_a_flight_without_ground_truth_is_measured_from_the_mocap(
     """A real flight has no /sim/ground_truth: the state comes from the poses through the
     node's estimator, and the metrics agree with the truth to the mocap's noise."""
     bag = tmp_path / "real.mcap"
-    _copy_without(GOLDEN["nn"], bag, ifc.GROUND_TRUTH.name, ifc.DISTURBANCE.name)
+    _copy_without(GOLDEN["nn"], bag, bag_name(ifc.GROUND_TRUTH), bag_name(ifc.DISTURBANCE))
     assert quadnn("metrics", bag, "--ss-start", "5") == 0
     mocap = json.loads(capsys.readouterr().out)
     assert quadnn("metrics", GOLDEN["nn"], "--ss-start", "5") == 0
@@ -305,19 +311,19 @@ def test_a_flight_without_ground_truth_is_measured_from_the_mocap(
 def test_a_type_that_cannot_be_decoded_names_topic_and_type(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     bag = tmp_path / "foreign.mcap"
-    _write_bag(bag, {ifc.WRENCH.name: "foo_msgs/msg/Bar"})
+    _write_bag(bag, {bag_name(ifc.WRENCH): "foo_msgs/msg/Bar"})
     assert quadnn("metrics", bag) == 2
     line = error_line(capsys)
-    assert f"topic {ifc.WRENCH.name}" in line and "foo_msgs/msg/Bar" in line
+    assert f"topic {bag_name(ifc.WRENCH)}" in line and "foo_msgs/msg/Bar" in line
 
 
 def test_bytes_that_do_not_decode_name_the_message(tmp_path: Path,
                                                    capsys: pytest.CaptureFixture[str]) -> None:
     bag = tmp_path / "garbage.mcap"
-    _write_bag(bag, {ifc.WRENCH.name: "geometry_msgs/msg/WrenchStamped"}, payload=b"\x00\x01")
+    _write_bag(bag, {bag_name(ifc.WRENCH): "geometry_msgs/msg/WrenchStamped"}, payload=b"\x00\x01")
     assert quadnn("metrics", bag) == 2
     line = error_line(capsys)
-    assert f"topic {ifc.WRENCH.name}" in line and "message #0" in line and \
+    assert f"topic {bag_name(ifc.WRENCH)}" in line and "message #0" in line and \
         "does not decode" in line
 
 
@@ -398,9 +404,9 @@ def test_quadnn_sim_mcap_writes_a_bag_the_bag_tools_and_other_readers_read(
                   "--json", js) == 0
     with AnyReader([bag]) as r:
         topics = Counter(c.topic for c, _t, _d in r.messages())
-    assert set(topics) == {ifc.GROUND_TRUTH.name, ifc.WRENCH.name, ifc.REFERENCE.name,
-                           ifc.DISTURBANCE_ESTIMATE.name, ifc.DISTURBANCE.name}
-    assert topics[ifc.WRENCH.name] == 800  # 100 Hz rows of the 1 kHz log
+    assert set(topics) == {bag_name(t) for t in (ifc.GROUND_TRUTH, ifc.WRENCH, ifc.REFERENCE,
+                                                 ifc.DISTURBANCE_ESTIMATE, ifc.DISTURBANCE)}
+    assert topics[bag_name(ifc.WRENCH)] == 800  # 100 Hz rows of the 1 kHz log
     capsys.readouterr()
     assert quadnn("metrics", bag, "--ss-start", "4") == 0
     from_bag = json.loads(capsys.readouterr().out)
@@ -540,7 +546,7 @@ def test_two_ticks_sharing_a_node_clock_stamp_replay_each_with_its_own_poses(
 
     bag = DATA / "realtime_shared_stamp.mcap"
     b = open_bag(bag)
-    stamps = [m.publish_time for m in b.messages([ifc.WRENCH.name])]
+    stamps = [m.publish_time for m in b.messages([bag_name(ifc.WRENCH)])]
     assert len(stamps) - len(set(stamps)) == 1
     # then each command is recomputed with the poses of its own tick (paired in order, not by
     # stamp: by stamp the first of the two took the second's pose and differed by 0.013 N)

@@ -148,7 +148,8 @@ def test_interrupting_the_runner_stops_every_node_and_keeps_the_bag_readable(
         n = sum(1 for _ in r.messages())
         topics = {c.topic for c in r.connections}
     assert n > 0
-    assert {ifc.POSE.name, ifc.GROUND_TRUTH.name, ifc.WRENCH.name, ifc.CLOCK.name} <= topics
+    want = (ifc.POSE, ifc.GROUND_TRUTH, ifc.WRENCH, ifc.CLOCK)
+    assert {ifc.resolve(t.name) for t in want} <= topics
 
 
 def test_closed_loop_params_files_resolve_the_scenario(tmp_path: Path) -> None:
@@ -160,9 +161,10 @@ def test_closed_loop_params_files_resolve_the_scenario(tmp_path: Path) -> None:
     run = resolve_run(load_scenario("clelia_mass"), sim_overrides={"duration": 7.0})
     files = LoopFiles(tmp_path)
     write_params_files(run, files, controller="nn", seed=4)
-    ctrl = yaml.safe_load(files.controller_yaml.read_text())[ifc.CONTROLLER_NODE][
+    ctrl = yaml.safe_load(files.controller_yaml.read_text())[ifc.params_key(ifc.CONTROLLER_NODE)][
         "ros__parameters"]
-    sim = yaml.safe_load(files.sim_yaml.read_text())[ifc.SIM_NODE]["ros__parameters"]
+    sim = yaml.safe_load(files.sim_yaml.read_text())[ifc.params_key(ifc.SIM_NODE)][
+        "ros__parameters"]
     assert ctrl["use_sim_time"] is True
     assert ctrl["control_rate"] == sim["sim"]["control_rate"] == 45.0
     assert ctrl["reference"] == {"type": "clelia", "speed": 1.0}

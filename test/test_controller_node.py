@@ -172,6 +172,85 @@ def test_rejected_poses_are_counted_per_reason(flying: Any) -> None:
     assert v["rejected.duplicate"] == "0"
 
 
+def test_poses_in_another_frame_are_rejected_and_counted_by_name(flying: Any) -> None:
+    # Given a flying node, when the poses come in another frame (a NED mocap's map_ned)
+    r = flying
+    start_poses(r)
+    r.pose_frame = "map_ned"
+    n = r.poses_sent
+    r.advance(0.3)
+    v = r.status_where()
+    # then every one of them is refused as frame_id and the failsafe holds
+    assert int(v["rejected.frame_id"]) == r.poses_sent - r.poses_this_step - n >= 30
+    assert v["failsafe.mode"] == "hold" and v["rejected.stamp_offset"] == "0"
+
+
+def test_status_reports_the_age_of_the_newest_command_and_pose(flying: Any) -> None:
+    # Given commands at 45 Hz on a 100 Hz pose stream, then both ages are within one period
+    r = flying
+    start_poses(r)
+    v = r.status_where(publishing="true")
+    assert 0.0 <= float(v["command_age_s"]) < 1.0 / RATE + 1e-9
+    assert 0.0 <= float(v["last_pose_age_s"]) <= 0.01 + 1e-9
+    # ... and when the poses stop, the pose age grows while HOLD keeps commanding
+    r.publish_poses = False
+    r.advance(0.5)
+    v = r.status_where()
+    assert float(v["last_pose_age_s"]) >= 0.5 and float(v["command_age_s"]) < 1.0 / RATE + 1e-9
+
+
+def test_a_params_file_keyed_for_any_namespace_applies_under_one(tmp_path: Path) -> None:
+    # Given the shipped layout (/**/quadnn_controller) and the node under -r __ns:=/uav1
+    with inprocess_node(tmp_path, {"network": {"n": 512}},
+                        extra_args=("-r", "__ns:=/uav1")) as r:
+        node = r.node
+        # then the file's values apply and every topic is the vehicle's
+        assert node.get_fully_qualified_name() == f"/uav1/{ifc.CONTROLLER_NODE}"
+        assert node.get_parameter("network.n").value == 512
+        assert node._sub.topic_name == ifc.resolve(ifc.POSE.name, "/uav1")
+        assert node._pub_wrench.topic_name == ifc.resolve(ifc.WRENCH.name, "/uav1")
+        start_poses(r)  # the rig's peer is under /uav1 too: it hears the vehicle's commands
+
+
+@pytest.mark.parametrize(("text", "ns"), [
+    pytest.param(f"{ifc.CONTROLLER_NODE}:\n  ros__parameters:\n    gains:\n      beta: 2.5\n",
+                 "/uav1", id="root_key_under_a_namespace"),
+    pytest.param("other_node:\n  ros__parameters:\n    gains:\n      beta: 0.5\n", "/",
+                 id="another_node"),
+    pytest.param("{}\n", "/", id="empty"),
+    pytest.param(f"/**/{ifc.CONTROLLER_NODE}:\n  ros__parameters: {{}}\n", "/",
+                 id="nothing_set"),
+])
+def test_a_params_file_that_sets_nothing_for_the_node_is_refused_naming_it(
+        tmp_path: Path, capfd: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch,
+        text: str, ns: str) -> None:
+    from quadnn_ros.nodes.controller import main
+
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "OFF")
+    params = tmp_path / "p.yaml"
+    params.write_text(text)
+    capfd.readouterr()
+    code = main(["controller", "--ros-args", "-r", f"__ns:={ns}", "--params-file", str(params)])
+    _out, err = capfd.readouterr()
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert code == 2 and len(lines) == 1, err
+    fqn = ifc.fully_qualified(ifc.CONTROLLER_NODE, ns)
+    assert str(params) in lines[0] and f"sets no parameter of node {fqn}" in lines[0]
+    assert ifc.params_key(ifc.CONTROLLER_NODE) in lines[0]
+
+
+@pytest.mark.parametrize("module", ["controller", "sim"])
+def test_help_prints_usage_and_starts_no_node(module: str,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    import importlib
+
+    main = importlib.import_module(f"quadnn_ros.nodes.{module}").main
+    assert main([module, "--help"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith(f"usage: {module} ") and "--ros-args" in out and "__ns" in out
+    assert not rclpy.ok()  # rclpy was never initialised
+
+
 BAD_FILES = [
     pytest.param({"gains": {"beta": 1}}, "gains.beta", "expected a double", id="wrong_type"),
     pytest.param({"control_rate": 45}, "control_rate", "expected a double", id="node_type"),

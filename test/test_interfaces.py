@@ -29,11 +29,60 @@ def test_the_topics_carry_the_qos_of_docs_design_section_7() -> None:
     # outputs and the clock: reliable; all volatile
     assert (ifc.POSE.qos.reliability, ifc.POSE.qos.depth) == (ifc.BEST_EFFORT, 10)
     assert (ifc.WRENCH.qos.reliability, ifc.WRENCH.qos.depth) == (ifc.RELIABLE, 1)
-    for t in (ifc.GROUND_TRUTH, ifc.DISTURBANCE, ifc.CLOCK, ifc.PARAMETER_EVENTS, ifc.TICK):
+    for t in (ifc.GROUND_TRUTH, ifc.DISTURBANCE, ifc.CLOCK, ifc.PARAMETER_EVENTS, ifc.TICK,
+              ifc.SIM_STATUS):
         assert t.qos.reliability == ifc.RELIABLE, t.name
     assert {t.qos.durability for t in ifc.TOPICS} == {ifc.VOLATILE}
-    assert len({t.name for t in ifc.TOPICS}) == len(ifc.TOPICS) == 10
+    assert len({t.name for t in ifc.TOPICS}) == len(ifc.TOPICS) == 11
     assert all(ifc.by_name(t.name) is t for t in ifc.TOPICS) and ifc.by_name("/chatter") is None
+    # ... a resolved name finds its topic, in the root namespace or under one
+    assert ifc.by_name(ifc.resolve(ifc.POSE.name)) is ifc.POSE
+    assert ifc.by_name(ifc.resolve(ifc.WRENCH.name, "/uav1")) is ifc.WRENCH
+
+
+def test_topic_names_are_relative_but_the_clock_and_parameter_events_are_global() -> None:
+    # Given the interfaces, then a namespace moves every vehicle topic and no global one
+    globals_ = {ifc.CLOCK, ifc.PARAMETER_EVENTS}
+    assert all(t.name.startswith("/") == (t in globals_) for t in ifc.TOPICS)
+    assert ifc.resolve(ifc.POSE.name) == "/" + ifc.POSE.name  # what bags have always carried
+    assert ifc.resolve(ifc.POSE.name, "/uav1") == "/uav1/" + ifc.POSE.name
+    assert ifc.resolve(ifc.CLOCK.name, "/uav1") == ifc.CLOCK.name
+    node = ifc.CONTROLLER_NODE
+    assert ifc.fully_qualified(node, "/uav1") == f"/uav1/{node}"
+    assert ifc.namespace_of(f"/uav1/{node}") == "/uav1"
+    assert ifc.namespace_of(ifc.fully_qualified(node)) == "/"
+
+
+def test_a_bag_topic_is_found_in_the_root_namespace_or_under_exactly_one() -> None:
+    pose = ifc.POSE.name
+    root = [ifc.resolve(pose), ifc.CLOCK.name]
+    assert ifc.find_topic(root, pose) == ifc.resolve(pose)
+    assert ifc.find_topic([ifc.resolve(pose, "/uav2")], pose) == ifc.resolve(pose, "/uav2")
+    assert ifc.find_topic([ifc.resolve(pose, "/uav2")], ifc.resolve(pose)) is None  # exact
+    assert ifc.find_topic(root, ifc.WRENCH.name) is None
+    both = [ifc.resolve(pose, "/uav1"), ifc.resolve(pose, "/uav2")]
+    with pytest.raises(ValueError, match=", ".join(both)):
+        ifc.find_topic(both, pose)
+
+
+_C, _S = ifc.CONTROLLER_NODE, ifc.SIM_NODE
+
+
+@pytest.mark.parametrize(("key", "fqn", "applies"), [
+    (_C, f"/{_C}", True),
+    (_C, f"/uav1/{_C}", False),  # rcl: a key without '/' is in the root namespace
+    (f"/**/{_C}", f"/uav1/{_C}", True),
+    (f"/**/{_C}", f"/{_C}", True),
+    (f"/**/{_C}", f"/a/b/{_C}", True),
+    ("/**", f"/uav1/{_S}", True),
+    (f"/*/{_C}", f"/uav1/{_C}", True),
+    (f"/*/{_C}", f"/{_C}", False),
+    (f"/uav1/{_C}", f"/uav2/{_C}", False),
+    (f"/**/{_S}", f"/uav1/{_C}", False),
+])
+def test_params_file_keys_match_node_names_as_rcl_does(key: str, fqn: str, applies: bool) -> None:
+    assert ifc.key_matches(key, fqn) is applies
+    assert ifc.params_key(_C) == f"/**/{_C}"
 
 
 def test_the_controller_topic_parameters_default_to_the_interface_names() -> None:
@@ -111,7 +160,7 @@ def test_the_recorder_parameters_are_one_dataclass_with_the_old_defaults_and_che
 
     cfg = RecorderConfig()
     assert cfg.topics == tuple(t.name for t in ifc.TOPICS)
-    assert cfg.parameters_of == (ifc.fully_qualified(ifc.CONTROLLER_NODE),)
+    assert cfg.parameters_of == (ifc.CONTROLLER_NODE,)  # in the recorder's namespace
     assert (cfg.output, cfg.flush_period, cfg.chunk_size, cfg.queue_depth, cfg.compression) == (
         "flight.mcap", 1.0, 1 << 20, 10000, "zstd")
     assert (cfg.wait_for_publishers, cfg.wait_for_parameters, cfg.all_topics, cfg.metadata) == (

@@ -206,6 +206,7 @@ def interface_names() -> dict[str, str]:
     from msg_bridge import interfaces as ifc
 
     out = {t.name: f"topic {t.name}" for t in ifc.TOPICS}
+    out.update({ifc.resolve(t.name): f"topic {t.name}" for t in ifc.TOPICS})
     for what, node in (("controller node", ifc.CONTROLLER_NODE), ("sim node", ifc.SIM_NODE),
                        ("recorder node", ifc.RECORDER_NODE), ("replay node", ifc.REPLAY_NODE)):
         out[node] = out[ifc.fully_qualified(node)] = what

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 import yaml
 
-from msg_bridge.interfaces import CONTROLLER_NODE, TOPICS_PREFIX
+from msg_bridge.interfaces import CONTROLLER_NODE, TOPICS_PREFIX, params_key
 from msg_bridge.messages import pose_from_msg, pose_to_msg
 from quadnn_core.config import flatten
 from quadnn_core.control.loop import ControlLoop
@@ -68,7 +68,8 @@ def flown(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFacto
 
 def node_loop(params_file: Path) -> ControlLoop:
     """The controller node's stack from its params file (as the node builds it)."""
-    params = yaml.safe_load(params_file.read_text())[CONTROLLER_NODE]["ros__parameters"]
+    params = yaml.safe_load(params_file.read_text())[params_key(CONTROLLER_NODE)][
+        "ros__parameters"]
     values = {k: v for k, v in flatten(params).items() if not k.startswith(TOPICS_PREFIX)}
     return ControlLoop.from_settings(settings_from_values(values))
 

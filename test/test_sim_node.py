@@ -38,6 +38,11 @@ RATE = 45.0
 pytest.importorskip("rclpy")
 
 
+
+def bag_name(topic: ifc.Topic) -> str:
+    """A quadnn topic as a root-namespace node records it."""
+    return ifc.resolve(topic.name)
+
 def ros_env(domain: int) -> dict[str, str]:
     env = dict(os.environ)
     env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
@@ -314,7 +319,7 @@ def test_sim_fails_loudly_when_the_controller_never_answers(tmp_path: Path) -> N
         start_sim(procs, 2.0, "startup.pose_subscribers:=0", "startup.clock_subscribers:=0",
                   "startup.first_command_timeout:=0.2", "startup.max_unanswered_ticks:=3")
         assert procs.wait("sim", 30.0) == 1
-    assert f"no command on {ifc.WRENCH.name} for the first 4 ticks" in procs.log("sim")
+    assert f"no command on {bag_name(ifc.WRENCH)} for the first 4 ticks" in procs.log("sim")
 
 
 def silent_main() -> int:
@@ -360,8 +365,9 @@ def expected_counts(duration: float, commands: int, republished: int) -> dict[st
     # resent while waiting for a late command
     instants = {round(k / 100.0, 9) for k in range(frames)}
     instants |= {round(k / RATE, 9) for k in range(ticks)} | {duration}
-    return {ifc.POSE.name: frames, ifc.GROUND_TRUTH.name: ticks, ifc.DISTURBANCE.name: ticks,
-            ifc.WRENCH.name: commands, ifc.CLOCK.name: len(instants) + republished}
+    return {bag_name(ifc.POSE): frames, bag_name(ifc.GROUND_TRUTH): ticks,
+            bag_name(ifc.DISTURBANCE): ticks, bag_name(ifc.WRENCH): commands,
+            ifc.CLOCK.name: len(instants) + republished}
 
 
 @pytest.mark.parametrize("compression", ["zstd", "lz4"])
@@ -395,6 +401,9 @@ def test_recorded_bag_is_read_back_by_rosbags_and_mcap_ros2(tmp_path: Path,
                 stamp = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
                 assert msg.publish_time == stamp
             raw[channel.topic] += 1
+    # the sim's status goes out at 2 Hz of wall time: some, not a count the run fixes
+    want[bag_name(ifc.SIM_STATUS)] = raw[bag_name(ifc.SIM_STATUS)]
+    assert want[bag_name(ifc.SIM_STATUS)] >= 1
     assert dict(raw) == want
 
     with AnyReader([bag]) as r:
@@ -529,7 +538,7 @@ def test_sigkilled_recorder_leaves_its_complete_chunks_readable(tmp_path: Path) 
     size = bag.stat().st_size
     print(f"\nSIGKILLed recorder: {size} bytes on disk, {sum(messages.values())} messages "
           f"readable ({dict(messages)}); reading stopped at the tail with {error or 'no error'}")
-    assert messages[ifc.POSE.name] > 0 and messages[ifc.GROUND_TRUTH.name] > 0
+    assert messages[bag_name(ifc.POSE)] > 0 and messages[bag_name(ifc.GROUND_TRUTH)] > 0
     assert messages[ifc.CLOCK.name] > 0
 
     # every complete chunk on disk is readable: count the messages chunk by chunk up to the

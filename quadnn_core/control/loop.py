@@ -8,8 +8,9 @@ their stamp (s) and are in the core's frames (NED position in m, FRD->NED quater
 z, w]``; the bridge converts).
 
 Per pose (:meth:`ControlLoop.on_pose`): a backwards jump of the clock is handled first
-(:meth:`check_clock`), a stamp further than ``max_stamp_offset`` from ``now`` is rejected
-(``stamp_offset``; not while a sim clock still reads 0), then the estimator's checks apply.
+(:meth:`check_clock`), a pose in another frame than ``frame_id`` is rejected (``frame_id``), a
+stamp further than ``max_stamp_offset`` from ``now`` is rejected (``stamp_offset``; not while a
+sim clock still reads 0), then the estimator's checks apply.
 
 Per tick (:meth:`ControlLoop.tick`): the dt since the previous tick (refused, i.e. nothing
 integrated, outside ``(0, MAX_TICK_DT]``), the failsafe updated with the tick time, the newest
@@ -155,6 +156,8 @@ class ControlLoop:
         self.n_bad_dt = 0
         self.n_adaptive_resets = 0
         self.n_stamp_offset = 0
+        self.n_frame_id = 0
+        self.last_command_t: float | None = None  # node-clock time of the newest command
         self.n_clock_jumps = 0
         self.n_transitions = 0
         self.transitions: deque[Transition] = deque(maxlen=TRANSITIONS_KEPT)
@@ -192,15 +195,24 @@ class ControlLoop:
             "estimator and reference origin reset")))
         return True
 
-    def on_pose(self, now: float, stamp: float, p: FloatArray, q: FloatArray) -> PoseOutcome:
-        """One pose received at node-clock time ``now`` (core frames, see the module)."""
+    def on_pose(self, now: float, stamp: float, p: FloatArray, q: FloatArray,
+                frame_id: str | None = None) -> PoseOutcome:
+        """One pose received at node-clock time ``now`` (core frames, see the module);
+        ``frame_id`` (None: not known) is checked against ``params.frame_id``."""
         self.check_clock(now)
+        want = self.params.frame_id
+        if frame_id is not None and want and frame_id != want:
+            self.n_frame_id += 1
+            detail = f"frame_id {frame_id!r}, expected {want!r} (parameter frame_id)"
+            self.events.append(Event("warning", f"pose rejected (frame_id): {detail}",
+                                     "frame_id"))
+            return PoseOutcome(False, "frame_id", detail)
         limit = self.params.max_stamp_offset
         offset = stamp - now
         if now != 0.0 and not abs(offset) <= limit:  # 0: a sim clock that has not started
             self.n_stamp_offset += 1
             detail = (f"stamp {stamp!r} s is {offset:+.6g} s from the node clock {now!r} s "
-                      f"(expected within max_stamp_offset = {limit:g} s)")
+                      f"(expected within max_stamp_offset = {limit:g} s){clock_hint(stamp, now)}")
             self.events.append(Event("warning", f"pose rejected (stamp_offset): {detail}",
                                      "stamp_offset"))
             return PoseOutcome(False, "stamp_offset", detail)
@@ -282,6 +294,7 @@ class ControlLoop:
             cmd = self._failsafe_command(t)
         self.publishing = True
         self.n_commands += 1
+        self.last_command_t = t
         return TickOutput(t, cmd, ref, d_hat, mode, dt, diag, self.failsafe.board_damping)
 
     def _law_command(self, t: float, dt: float | None, state: VehicleState,
@@ -436,8 +449,11 @@ class ControlLoop:
             "publishing": self.publishing,
             "stale": stale,
             "last_pose_age_s": age,
+            "command_age_s": (math.nan if self.last_command_t is None
+                              else now - self.last_command_t),
             "poses_accepted": est.n_accepted,
             "rejected.stamp_offset": self.n_stamp_offset,
+            "rejected.frame_id": self.n_frame_id,
             **{f"rejected.{r}": est.counts.get(r, 0) for r in REASONS if r not in RESET_REASONS},
             **{f"resets.{r}": est.counts.get(r, 0) for r in REASONS if r in RESET_REASONS},
             "resets.clock_jump_back": self.n_clock_jumps,
@@ -482,6 +498,21 @@ class ControlLoop:
         return LoopStatus("ok", "flying", values)
 
 
+#: A time below this (s) is counted from a sim's zero, above it from the Unix epoch (~1e9 s).
+EPOCH_LIKE = 1e8
+
+
+def clock_hint(stamp: float, now: float) -> str:
+    """What to change when the stamps and the node clock are on different time bases."""
+    if abs(stamp) < EPOCH_LIKE <= abs(now):
+        return ("; the poses carry sim time (a sim publishing the clock?) and this node runs "
+                "on the wall clock: start it with use_sim_time:=true")
+    if abs(now) < EPOCH_LIKE <= abs(stamp):
+        return ("; the poses carry wall-clock time and this node runs on sim time: start it "
+                "with use_sim_time:=false, or stop the other clock publisher")
+    return ""
+
+
 def fmt(v: object) -> str:
     """A status / log value: 6 significant digits, lists in brackets, booleans lower-case."""
     if isinstance(v, bool):
@@ -501,5 +532,14 @@ def transition_text(tr: Transition) -> str:
     return f"{tr.t:.3f} s {tr.old.value}->{tr.new.value} ({tr.reason})"
 
 
-__all__ = ["ControlLoop", "Event", "LoopParams", "LoopStatus", "PoseOutcome", "TickOutput",
-           "fmt", "transition_text"]
+__all__ = [
+    "ControlLoop",
+    "Event",
+    "LoopParams",
+    "LoopStatus",
+    "PoseOutcome",
+    "TickOutput",
+    "clock_hint",
+    "fmt",
+    "transition_text",
+]

@@ -38,6 +38,9 @@ T = TypeVar("T")
 ROS_OWN_PARAMETERS = frozenset({"use_sim_time", "start_type_description_service"})
 
 NODE_NAME = "quadnn_controller"
+#: The sim's world and body frames (REP-103 ENU / FLU); msg_bridge re-exports them.
+WORLD_FRAME = "world"
+BODY_FRAME = "base_link"
 ESTIMATOR_PREFIX = "estimator."
 FAILSAFE_PREFIX = "failsafe."
 LIMITS_PREFIX = "limits."
@@ -67,6 +70,9 @@ class NodeConfig:
                              "command before it publishes the next frame)")
     pose_wait: float = param(0.015, unit="s", lo=0.0, hi=1.0,
                              doc="trigger pose: longest wait for a pose after a tick is due")
+    frame_id: str = param(WORLD_FRAME,
+                          doc="header.frame_id the poses must carry (others are rejected as "
+                              "frame_id); '' accepts any")
 
 
 @dataclass(frozen=True)
@@ -87,6 +93,7 @@ class LoopParams:
     control_rate : Hz, the nominal tick rate (the hover low-pass step when a tick's dt is
         unknown).
     max_stamp_offset : s, a pose stamped further than this from ``now`` is rejected.
+    frame_id : the frame a pose must be in when its runner passes one; '' accepts any.
     """
 
     estimator: EstimatorParams
@@ -94,6 +101,7 @@ class LoopParams:
     limits: OutputLimits
     control_rate: float
     max_stamp_offset: float = 0.5
+    frame_id: str = ""
 
 
 @dataclass(frozen=True)
@@ -110,7 +118,7 @@ class Settings:
     def loop_params(self) -> LoopParams:
         """The control stack's settings (:class:`~quadnn_core.control.loop.ControlLoop`)."""
         return LoopParams(self.estimator, self.failsafe, self.limits, self.node.control_rate,
-                          self.node.max_stamp_offset)
+                          self.node.max_stamp_offset, self.node.frame_id)
 
 
 #: Default of the deprecated top-level ``stale_timeout`` (and of ``failsafe.stale_timeout``).

@@ -105,7 +105,7 @@ import math
 import sys
 import time
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -122,6 +122,7 @@ from sensor_msgs.msg import TimeReference
 from std_srvs.srv import SetBool, Trigger
 
 from msg_bridge.interfaces import (
+    CLOCK,
     CONTROLLER_NODE,
     DISTURBANCE_ESTIMATE,
     POSE,
@@ -131,6 +132,7 @@ from msg_bridge.interfaces import (
     TOPICS_PREFIX,
     WRENCH,
     TopicNames,
+    params_key,
 )
 from msg_bridge.messages import (
     pose_from_msg,
@@ -162,7 +164,14 @@ from quadnn_core.estimation import EstimatorParams
 from quadnn_core.failsafe import FailsafeParams
 from quadnn_core.guards import OutputLimits
 from quadnn_ros.qos import profile
-from quadnn_ros.ros_params import declare_config, descriptor, read_config, unknown_overrides
+from quadnn_ros.ros_params import (
+    check_params_files,
+    declare_config,
+    descriptor,
+    read_config,
+    unknown_overrides,
+    usage_requested,
+)
 from quadnn_tools.params_files import read_yaml
 
 EXIT_BAD_CONFIG = 2
@@ -221,9 +230,13 @@ class Window:
 class ControllerNode(Node):
     """``quadnn_controller``; raises :class:`ConfigError` from the constructor on a bad config."""
 
-    def __init__(self) -> None:
+    def __init__(self, argv: Sequence[str] | None = None) -> None:
+        """``argv``: the command line whose ``--params-file`` files must set something for
+        this node (:func:`~quadnn_ros.ros_params.check_params_files`); None skips the check."""
         super().__init__(CONTROLLER_NODE, automatically_declare_parameters_from_overrides=False)
         try:
+            if argv is not None:
+                check_params_files(argv, self.get_fully_qualified_name())
             self._declare_all()
             unknown = unknown_overrides(self)
             if unknown:
@@ -286,8 +299,14 @@ class ControllerNode(Node):
         self.add_post_set_parameters_callback(self._apply_change)
         self.get_logger().info(
             f"controller {s.node.controller} at {s.node.control_rate:g} Hz ({s.node.trigger} "
-            f"trigger), reference {s.trajectory.name}, poses on {t.pose} "
-            f"({'NED' if s.node.mocap_is_ned else 'ENU'})")
+            f"trigger), reference {s.trajectory.name}, poses on {self._sub.topic_name} "
+            f"({'NED' if s.node.mocap_is_ned else 'ENU'}, frame "
+            f"{s.node.frame_id or 'any'!r}), commands on {self._pub_wrench.topic_name}, status "
+            f"on {self._pub_status.topic_name}, clock "
+            f"{CLOCK.name + ' (use_sim_time)' if self._sim_time() else 'wall'}")
+
+    def _sim_time(self) -> bool:
+        return bool(self.get_parameter("use_sim_time").value)
 
     # -- parameters ----------------------------------------------------------------------------
     def _declare_all(self) -> None:
@@ -422,7 +441,7 @@ class ControllerNode(Node):
         wall = time.perf_counter()
         now = self._now()[1]
         stamp, p, q = pose_from_msg(msg, ned=self._settings.node.mocap_is_ned)
-        outcome = self._loop.on_pose(now, stamp, p, q)
+        outcome = self._loop.on_pose(now, stamp, p, q, msg.header.frame_id)
         if outcome.accepted:
             self._pose_rx.add(now)
             self._newest_pose_stamp = msg.header.stamp
@@ -573,10 +592,23 @@ def precheck_params_files(argv: list[str]) -> None:
                                       "item as a double, e.g. 3.0)")
 
 
+USAGE = f"""usage: controller [-h] --ros-args [--params-file FILE] [-p NAME:=VALUE] [-r __ns:=/NS]
+
+The {NODE_NAME} node: {POSE.name} (PoseStamped, ENU) in, {WRENCH.name} (WrenchStamped, FLU) out
+at control_rate on the node clock. Topic names are relative: -r __ns:=/uav1 moves them under
+/uav1. A params file keyed '{params_key(NODE_NAME)}:' applies under any namespace.
+  -h, --help   show this help and exit (the node is not started)
+Example: controller --ros-args --params-file params/controller.yaml -p use_sim_time:=true"""
+
+
 def main(args: list[str] | None = None) -> int:
     """Entry point of ``controller``: 0 on a clean shutdown, 2 on a bad configuration."""
+    argv = sys.argv if args is None else args
+    if usage_requested(argv):
+        print(USAGE)
+        return 0
     try:
-        precheck_params_files(sys.argv if args is None else args)
+        precheck_params_files(argv)
     except ConfigError as exc:
         print(one_line(exc), file=sys.stderr)
         return EXIT_BAD_CONFIG
@@ -587,7 +619,7 @@ def main(args: list[str] | None = None) -> int:
         return EXIT_BAD_CONFIG
     node: ControllerNode | None = None
     try:
-        node = ControllerNode()
+        node = ControllerNode(argv)
         rclpy.spin(node)
     except ConfigError as exc:
         print(one_line(exc), file=sys.stderr)

@@ -23,7 +23,8 @@ QoS: each topic is subscribed with ``queue_depth`` and the reliability its publi
 before any shows up, with the reliability :mod:`msg_bridge.interfaces` declares for a quadnn
 topic, best effort (which matches any publisher) for any other.
 
-Parameters in the bag. For each node of ``parameters_of`` (default ``/quadnn_controller``) the
+Parameters in the bag. For each node of ``parameters_of`` (default ``quadnn_controller`` in the
+recorder's namespace) the
 recorder lists and reads every parameter through the node's standard parameter services as soon
 as they answer, and writes an MCAP metadata record ``ros_parameters:<node>`` holding
 ``parameters`` (a YAML mapping, full dotted name -> value) and ``node_clock_ns`` (the
@@ -80,8 +81,8 @@ from quadnn_ros.ros_params import declare_config, read_config, unknown_overrides
 
 NODE_NAME = RECORDER_NODE
 
-#: Topic -> type of every quadnn topic (the default ``topics``); other topics take their type
-#: from the graph once a publisher shows up.
+#: Topic -> type of every quadnn topic (the default ``topics``; relative names resolve in the
+#: recorder's namespace); other topics take their type from the graph once a publisher shows up.
 QUADNN_TOPICS: dict[str, str] = {t.name: t.type for t in TOPICS}
 
 
@@ -107,9 +108,9 @@ class RecorderConfig:
                    "subscriptions knows these are being recorded too ('' entries are ignored)")
     compression: str = param("zstd", choices=tuple(COMPRESSIONS), doc="chunk compression")
     parameters_of: tuple[str, ...] = param(
-        (fully_qualified(CONTROLLER_NODE),),
+        (CONTROLLER_NODE,),
         doc="nodes whose parameters are stored in the bag's metadata (ros_parameters:<node>; "
-            "'' entries are ignored)")
+            "relative names are in this node's namespace; '' entries are ignored)")
     wait_for_parameters: bool = param(
         False, doc="with wait_for_publishers: open the gate only once the parameters of every "
                    "parameters_of node are stored")
@@ -192,7 +193,9 @@ class Recorder:
         self.node = n = node
         cfg = self.config = read_parameters(n)
         self.output = Path(cfg.output)
-        self.topics = list(cfg.topics)
+        # relative names (the defaults) are recorded as resolved in this node's namespace
+        self.topics = [n.resolve_topic_name(t) for t in cfg.topics]
+        self._types = {n.resolve_topic_name(t.name): t.type for t in TOPICS}
         self.flush_period = cfg.flush_period
         self.depth = cfg.queue_depth
         self.all_topics = cfg.all_topics
@@ -205,7 +208,8 @@ class Recorder:
         if run_meta:
             self.writer.add_metadata(RUN_RECORD, run_meta)
         self._param_clients = {
-            name: AsyncParameterClient(n, name) for name in cfg.parameters_of if name}
+            fqn: AsyncParameterClient(n, fqn) for fqn in
+            (fully_qualified(name, n.get_namespace()) for name in cfg.parameters_of if name)}
         # node -> (step "list" | "get", names, in-flight future)
         self._params_pending: dict[str, tuple[str, list[str], Any]] = {}
         self.parameters_stored: set[str] = set()
@@ -215,7 +219,7 @@ class Recorder:
         self.counts: dict[str, int] = {}
         self.received = 0
         self._closed = False
-        gate = [t for t in cfg.wait_for_publishers if t]
+        gate = [n.resolve_topic_name(t) for t in cfg.wait_for_publishers if t]
         self._gate = gate
         self._allowed = list(gate) if gate else list(self.topics)
         # Wall-clock timers: they must run whether or not /clock is being published.
@@ -246,8 +250,8 @@ class Recorder:
 
     def _subscribe_allowed(self) -> None:
         for topic in self._allowed:
-            if topic not in self._subs and topic in QUADNN_TOPICS:
-                self._subscribe(topic, QUADNN_TOPICS[topic])
+            if topic not in self._subs and topic in self._types:
+                self._subscribe(topic, self._types[topic])
 
     def _fetch_parameters(self) -> None:
         """Advance the parameter reads of the ``parameters_of`` nodes: list, then get, then

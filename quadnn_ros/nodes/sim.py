@@ -27,12 +27,25 @@ Modes (``mode``):
   seed and the commands, so the loop is deterministic when the controller's command is a
   function of the frames stamped up to ``t_k`` (see ``frame_margin`` for rclpy's executor).
 - ``realtime``: the session advances in ``realtime_chunk`` steps paced by the wall clock (the
-  sim is the clock source), publishing frames at their times and ``/clock`` after each chunk;
-  commands are held from whenever they arrive.
+  sim is the clock source: the other nodes run with ``use_sim_time``), publishing frames at
+  their times and ``/clock`` after each chunk; commands are held from whenever they arrive.
+  After every chunk the node takes what arrived, also when it is late (then it does not wait,
+  and catches up). It measures its lag behind the wall clock and its real-time factor
+  (``sim/status`` at 2 Hz, and the summary), and warns once per episode of lag beyond
+  ``max_lag``. ``stall.*`` pauses it once on purpose (a test aid).
+
+Vehicles: ``vehicles: ['']`` (default) flies one vehicle on the node's own topics;
+``vehicles: [uav1, uav2]`` flies one per name on ``uav1/mocap/pose``, ``uav1/cmd/wrench``, ...
+(each its own controller, under ``-r __ns:=/uav1``), on one ``/clock``; lockstep waits for
+every vehicle's command. Each takes ``airframe.*``, ``sim.*``, ``nominal.*`` and ``faults``,
+overridable per vehicle as ``uav1.sim.initial_position``, ``uav1.faults`` ...; vehicle ``k``
+(0-based) draws its noise from ``seed + k``. ``sim.duration`` and ``sim.control_rate`` are
+the node's. Every vehicle whose controller publishes a reference stops the run when its
+position error exceeds ``sim.divergence_error`` (exit 3), in both modes.
 
 Exit codes: 0 completed, 1 protocol failure (nobody matched, or a command timed out), 2 bad
-parameters (one stderr line naming the parameter), 3 non-finite state or command,
-130 interrupted. Frames: NED/FRD inside, ENU/FLU on the wire (:mod:`msg_bridge`).
+parameters (one stderr line naming the parameter), 3 non-finite state or command, or a
+diverged vehicle, 130 interrupted. Frames: NED/FRD inside, ENU/FLU on the wire (:mod:`msg_bridge`).
 """
 
 from __future__ import annotations
@@ -40,6 +53,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import re
 import signal
 import sys
 import time
@@ -49,29 +63,51 @@ from typing import Any
 
 import numpy as np
 import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, Vector3Stamped, WrenchStamped
 from nav_msgs.msg import Odometry
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rosgraph_msgs.msg import Clock
 
-from msg_bridge.interfaces import CLOCK, DISTURBANCE, GROUND_TRUTH, POSE, SIM_NODE, WRENCH
+from msg_bridge.interfaces import (
+    BODY,
+    CLOCK,
+    DISTURBANCE,
+    GROUND_TRUTH,
+    POSE,
+    REFERENCE,
+    SIM_NODE,
+    SIM_STATUS,
+    WORLD,
+    WRENCH,
+    params_key,
+)
 from msg_bridge.messages import (
     odometry_to_msg,
+    pose_from_msg,
     pose_to_msg,
     time_msg,
     vector_to_msg,
     wrench_from_msg,
 )
 from quadnn_core.airframe import Airframe, AirframeParams
-from quadnn_core.config import ConfigError, param
+from quadnn_core.config import ConfigError, flatten, param, to_mapping
+from quadnn_core.control.loop import fmt
 from quadnn_core.controllers.nn_config import VehicleModel
+from quadnn_core.faults import FaultSchedule
 from quadnn_core.sensing import MocapSensor
 from quadnn_core.sim import SimConfig, lumped_disturbance
 from quadnn_core.sim.session import TIME_TOL, VehicleSession
 from quadnn_core.types import Command
 from quadnn_ros.qos import profile
-from quadnn_ros.ros_params import declare_config, read_config, unknown_overrides
+from quadnn_ros.ros_params import (
+    check_params_files,
+    declare_config,
+    read_config,
+    unknown_overrides,
+    usage_requested,
+)
 
 NODE_NAME = SIM_NODE
 #: A command answers tick ``t_k`` when its stamp is at least ``t_k - STAMP_TOL`` (s): stamps
@@ -79,6 +115,10 @@ NODE_NAME = SIM_NODE
 STAMP_TOL = 1e-6
 
 EXIT_OK, EXIT_PROTOCOL, EXIT_CONFIG, EXIT_NONFINITE, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+#: Wall period of ``sim/status``, s.
+STATUS_PERIOD = 0.5
+#: A name of ``vehicles``: a ROS name token.
+VEHICLE_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
 
 
 @dataclass(frozen=True)
@@ -90,8 +130,10 @@ class SimTopics:
     ground_truth: str = param(GROUND_TRUTH.name, doc="nav_msgs/Odometry out: true state")
     disturbance: str = param(DISTURBANCE.name,
                              doc="Vector3Stamped out: true lumped disturbance d (ENU)")
-    world_frame: str = param("world", doc="frame_id of poses (ENU world)")
-    body_frame: str = param("base_link", doc="child_frame_id of the ground truth (FLU body)")
+    reference: str = param(REFERENCE.name,
+                           doc="PoseStamped in: the controller's reference (divergence check)")
+    world_frame: str = param(WORLD, doc="frame_id of poses (ENU world)")
+    body_frame: str = param(BODY, doc="child_frame_id of the ground truth (FLU body)")
 
 
 @dataclass(frozen=True)
@@ -121,6 +163,14 @@ class StartupParams:
 
 
 @dataclass(frozen=True)
+class StallParams:
+    """A test aid: pause the realtime loop once, as a machine that stalls would."""
+
+    at: float = param(-1.0, unit="s", doc="sim time of the pause (< 0: never)")
+    duration: float = param(0.0, unit="s, wall", lo=0.0, doc="length of the pause")
+
+
+@dataclass(frozen=True)
 class SimNodeConfig:
     """Node-level parameters of ``quadnn_sim`` (the physics are ``airframe.*`` and ``sim.*``)."""
 
@@ -145,9 +195,30 @@ class SimNodeConfig:
             "drains its pose queue in the tick")
     realtime_chunk: float = param(0.002, unit="s", lo=0.0, lo_open=True,
                                   doc="realtime: sim time advanced per wall-paced step")
+    max_lag: float = param(0.25, unit="s", lo=0.0, lo_open=True,
+                           doc="realtime: warn (once per episode) when the sim is this far "
+                               "behind the wall clock; the episode ends below half of it")
+    vehicles: tuple[str, ...] = param(
+        ("",), doc="one vehicle per name, on NAME/<topic> ('' = one vehicle on the node's own "
+                   "topics); per-vehicle parameters NAME.airframe.*, NAME.sim.*, "
+                   "NAME.nominal.*, NAME.faults")
+    faults: tuple[str, ...] = param(
+        ("",), doc="faults as quadnn sim --fault KIND:ARGS, e.g. blackout:10:2 ('' = none)")
     summary_path: str = param("", doc="write a JSON run summary here at exit ('' = none)")
     topics: SimTopics = dataclasses.field(default_factory=SimTopics)
     startup: StartupParams = dataclasses.field(default_factory=StartupParams)
+    stall: StallParams = dataclasses.field(default_factory=StallParams)
+
+
+@dataclass(frozen=True)
+class VehicleSetup:
+    """One vehicle's physics, sensing, believed model and faults."""
+
+    name: str  # '' = the node's own topics
+    airframe: AirframeParams
+    sim: SimConfig
+    nominal: VehicleModel
+    faults: FaultSchedule
 
 
 @dataclass(frozen=True)
@@ -158,13 +229,14 @@ class SimSetup:
     airframe: AirframeParams
     sim: SimConfig
     nominal: VehicleModel
+    vehicles: tuple[VehicleSetup, ...] = ()
 
 
 class ProtocolError(RuntimeError):
     """The other side of the loop did not show up or did not answer in time."""
 
 
-def validate(setup: SimSetup, source: str) -> None:
+def validate(setup: SimSetup | VehicleSetup, source: str) -> None:
     """Refuse settings the ROS loop cannot run (the in-process simulator can)."""
     if setup.sim.sensing != "mocap":
         raise ConfigError(source, "sim.sensing",
@@ -181,6 +253,150 @@ def validate(setup: SimSetup, source: str) -> None:
                           f"({setup.airframe.integrator_rate} Hz)")
 
 
+def vehicle_names(names: tuple[str, ...], source: str) -> tuple[str, ...]:
+    """The ``vehicles`` parameter checked: ``('',)`` or distinct ROS name tokens."""
+    if names == ("",):
+        return names
+    for n in names:
+        if not VEHICLE_NAME.fullmatch(n):
+            raise ConfigError(source, "vehicles", f"{n!r} is not a ROS name token (letters, "
+                                                  "digits, '_'; a letter first)")
+    if len(set(names)) != len(names):
+        raise ConfigError(source, "vehicles", f"{list(names)} names a vehicle twice")
+    return names
+
+
+def parse_faults(texts: tuple[str, ...], source: str, key: str) -> FaultSchedule:
+    try:
+        return FaultSchedule.parse([t for t in texts if t])
+    except ConfigError as exc:
+        raise ConfigError(source, key, exc.message) from None
+
+
+class Vehicle:
+    """One simulated vehicle: its session and its topics (``name/...``, or the node's own)."""
+
+    def __init__(self, node: Any, setup: VehicleSetup, topics: SimTopics, seed: int) -> None:
+        self.setup = setup
+        self.name = setup.name
+        sim = setup.sim
+        self.airframe = Airframe(setup.airframe)
+        self.session = VehicleSession(
+            self.airframe,
+            self.airframe.initial_state(np.array(sim.initial_position),
+                                        v0=np.array(sim.initial_velocity)),
+            np.random.default_rng(seed), MocapSensor(setup.faults.mocap_params(sim.mocap)),
+            setup.faults)
+        # Before the controller's first tick (t_1) the vehicle is handed over in hover.
+        self.session.set_command(Command(setup.airframe.hover_thrust, np.zeros(3)))
+
+        def rel(topic: str) -> str:
+            return f"{self.name}/{topic}" if self.name and not topic.startswith("/") else topic
+
+        self.pub_pose = node.create_publisher(PoseStamped, rel(topics.pose), profile(POSE))
+        self.pub_truth = node.create_publisher(Odometry, rel(topics.ground_truth),
+                                               profile(GROUND_TRUTH))
+        self.pub_dist = node.create_publisher(Vector3Stamped, rel(topics.disturbance),
+                                              profile(DISTURBANCE))
+        self.sub_cmd = node.create_subscription(WrenchStamped, rel(topics.command),
+                                                self._on_command, profile(WRENCH))
+        self.sub_ref = node.create_subscription(PoseStamped, rel(topics.reference),
+                                                self._on_reference, profile(REFERENCE))
+        self.realtime = False
+        self.latest: tuple[float, Command] | None = None
+        self.reference: Any = None  # NED position of the newest reference
+        self.commands_received = 0
+        self.commands_used = 0
+        self.unanswered_ticks = 0
+        self.saturated_ticks = 0
+        self.max_error = 0.0
+
+    @property
+    def label(self) -> str:
+        return f"vehicle {self.name}" if self.name else "the vehicle"
+
+    def _on_command(self, msg: Any) -> None:
+        stamp, cmd = wrench_from_msg(msg)
+        self.latest = (stamp, cmd)
+        self.commands_received += 1
+        if self.realtime:
+            self.session.set_command(cmd)
+
+    def _on_reference(self, msg: Any) -> None:
+        self.reference = pose_from_msg(msg)[1]
+
+    def command_age(self) -> float:
+        """Sim time since the stamp of the newest command, s (NaN before the first)."""
+        return math.nan if self.latest is None else self.session.t - self.latest[0]
+
+    def book_saturation(self, first: bool) -> None:
+        """Count the interval since the last tick as saturated if any rotor was clipped."""
+        if not first:
+            self.saturated_ticks += int(self.session.saturated)
+        self.session.saturated = False
+
+    def check(self, t: float, limit: float) -> None:
+        """Non-finite state or command -> FloatingPointError; an error beyond ``limit`` from
+        the newest reference -> DivergedError."""
+        st, cmd = self.session.state, self.session.command
+        if not (math.isfinite(cmd.T) and np.isfinite(cmd.tau).all()
+                and np.isfinite(st.p).all() and np.isfinite(st.v).all()):
+            raise FloatingPointError(f"non-finite command or state of {self.label} at "
+                                     f"t={t:.3f}s")
+        if self.reference is None:
+            return
+        err = float(np.linalg.norm(st.p - self.reference))
+        self.max_error = max(self.max_error, err)
+        if err > limit:
+            raise DivergedError(f"{self.label} diverged: position error {err:.2f} m > "
+                           f"sim.divergence_error = {limit:g} m at t = {t:.3f} s")
+
+    def summary(self, ctrl_period: float) -> dict[str, Any]:
+        return {"commands_received": self.commands_received,
+                "commands_used": self.commands_used,
+                "unanswered_startup_ticks": self.unanswered_ticks,
+                "saturated_ticks": self.saturated_ticks,
+                "saturation_time_s": self.saturated_ticks * ctrl_period,
+                "max_error_m": self.max_error if self.reference is not None else None}
+
+
+class DivergedError(RuntimeError):
+    """A vehicle's position error exceeded ``sim.divergence_error``."""
+
+
+class Lag:
+    """The realtime loop's lag behind the wall clock, with its behind-episodes."""
+
+    def __init__(self, bound: float) -> None:
+        self.bound = bound
+        self.now = 0.0
+        self.max = 0.0
+        self.samples = 0
+        self.total = 0.0
+        self.episodes = 0
+        self.behind = False
+        self.behind_since = 0.0
+        self.time_behind = 0.0
+
+    def update(self, lag: float, t: float) -> str | None:
+        """Record the lag (wall s) at sim time ``t``; the warning to log when an episode
+        starts, an info line when it ends."""
+        self.now = lag
+        self.max = max(self.max, lag)
+        self.samples += 1
+        self.total += max(lag, 0.0)
+        if not self.behind and lag > self.bound:
+            self.behind, self.behind_since = True, t
+            self.episodes += 1
+            return (f"behind real time by {lag:.3f} s at t = {t:.3f} s (more than max_lag = "
+                    f"{self.bound:g} s): still serving every command, catching up")
+        if self.behind and lag < 0.5 * self.bound:
+            self.behind = False
+            self.time_behind += t - self.behind_since
+            return f"caught up with real time at t = {t:.3f} s (largest lag {self.max:.3f} s)"
+        return None
+
+
 class SimNode:
     """The rclpy side: parameters, publishers, the lockstep/realtime loops."""
 
@@ -192,113 +408,169 @@ class SimNode:
         declare_config(n, SimConfig, "sim.")
         declare_config(n, VehicleModel, "nominal.")
         src = n.get_name()
+        node_cfg = read_config(n, SimNodeConfig)
+        base = SimSetup(node=node_cfg,
+                        airframe=read_config(n, AirframeParams, "airframe."),
+                        sim=read_config(n, SimConfig, "sim."),
+                        nominal=read_config(n, VehicleModel, "nominal."))
+        names = vehicle_names(node_cfg.vehicles, src)
+        faults = parse_faults(node_cfg.faults, src, "faults")
+        for name in names:
+            self._declare_vehicle(name, base)
         unknown = unknown_overrides(n)
         if unknown:
             raise ConfigError(src, unknown[0], "unknown parameter")
-        self.setup = SimSetup(
-            node=read_config(n, SimNodeConfig),
-            airframe=read_config(n, AirframeParams, "airframe."),
-            sim=read_config(n, SimConfig, "sim."),
-            nominal=read_config(n, VehicleModel, "nominal."),
-        )
+        vehicles = [self._read_vehicle(name, base, faults) for name in names]
+        self.setup = dataclasses.replace(base, vehicles=tuple(vehicles))
         validate(self.setup, src)
+        for v in vehicles:
+            validate(v, src)
         cfg, sim = self.setup.node, self.setup.sim
-        self.airframe = Airframe(self.setup.airframe)
-        self.session = VehicleSession(
-            self.airframe,
-            self.airframe.initial_state(np.array(sim.initial_position),
-                                        v0=np.array(sim.initial_velocity)),
-            np.random.default_rng(cfg.seed), MocapSensor(sim.mocap))
-        # Before the controller's first tick (t_1) the vehicle is handed over in hover.
-        self.session.set_command(Command(self.setup.airframe.hover_thrust, np.zeros(3)))
         self.ctrl_period = 1.0 / sim.control_rate
-        t = cfg.topics
-        self.pub_pose = n.create_publisher(PoseStamped, t.pose, profile(POSE))
-        self.pub_truth = n.create_publisher(Odometry, t.ground_truth, profile(GROUND_TRUTH))
-        self.pub_dist = n.create_publisher(Vector3Stamped, t.disturbance, profile(DISTURBANCE))
+        self.vehicles = [Vehicle(n, v, cfg.topics, cfg.seed + k)
+                         for k, v in enumerate(vehicles)]
+        self.realtime = cfg.mode == "realtime"
+        for v in self.vehicles:
+            v.realtime = self.realtime
         self.pub_clock = n.create_publisher(Clock, CLOCK.name, profile(CLOCK))
-        self.sub_cmd = n.create_subscription(WrenchStamped, t.command, self._on_command,
-                                             profile(WRENCH))
+        self.pub_status = n.create_publisher(DiagnosticArray, SIM_STATUS.name,
+                                             profile(SIM_STATUS))
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(n)
-        self.latest: tuple[float, Command] | None = None
-        self.realtime = cfg.mode == "realtime"
         self.ticks = 0
-        self.saturated_ticks = 0
         self.waits: list[float] = []
         self.clock_republishes = 0
-        self.commands_used = 0
-        self.commands_received = 0
         self._last_frame_wall = -math.inf
-        self.unanswered_ticks = 0
+        self.lag = Lag(cfg.max_lag)
+        self.start_wall: float | None = None
+        self._next_status = -math.inf
+        self._stalled = False
 
-    # -- callbacks -----------------------------------------------------------------------------
+    # -- parameters ----------------------------------------------------------------------------
 
-    def _on_command(self, msg: Any) -> None:
-        stamp, cmd = wrench_from_msg(msg)
-        self.latest = (stamp, cmd)
-        self.commands_received += 1
-        if self.realtime:
-            self.session.set_command(cmd)
+    def _declare_vehicle(self, name: str, base: SimSetup) -> None:
+        """Declare ``name.*`` with the node's values as defaults ('' declares nothing)."""
+        if not name:
+            return
+        n = self.node
+        for prefix, cls, obj in (("airframe.", AirframeParams, base.airframe),
+                                 ("sim.", SimConfig, base.sim),
+                                 ("nominal.", VehicleModel, base.nominal)):
+            declare_config(n, cls, f"{name}.{prefix}", defaults=flatten(to_mapping(obj)))
+        n.declare_parameter(f"{name}.faults", list(base.node.faults))
+
+    def _read_vehicle(self, name: str, base: SimSetup, faults: FaultSchedule) -> VehicleSetup:
+        if not name:
+            return VehicleSetup("", base.airframe, base.sim, base.nominal, faults)
+        n, src = self.node, self.node.get_name()
+        sim = read_config(n, SimConfig, f"{name}.sim.", source=src)
+        for key in ("duration", "control_rate"):
+            if getattr(sim, key) != getattr(base.sim, key):
+                raise ConfigError(src, f"{name}.sim.{key}", f"{getattr(sim, key)!r}: every "
+                                  f"vehicle flies the node's sim.{key} "
+                                  f"({getattr(base.sim, key)!r})")
+        texts = tuple(n.get_parameter(f"{name}.faults").value)
+        return VehicleSetup(name, read_config(n, AirframeParams, f"{name}.airframe.", source=src),
+                            sim, read_config(n, VehicleModel, f"{name}.nominal.", source=src),
+                            parse_faults(texts, src, f"{name}.faults"))
 
     # -- publishing ----------------------------------------------------------------------------
+
+    @property
+    def t(self) -> float:
+        return float(self.vehicles[0].session.t)
 
     def _publish_clock(self, t: float) -> None:
         self.pub_clock.publish(Clock(clock=time_msg(t)))
 
     def _run_to(self, t_end: float) -> None:
-        """Advance the session to ``t_end``, publishing each frame (then a ``/clock``) at the
-        time it becomes available; a frame available at ``t_end`` is published, its clock is
-        left to the caller."""
-        s, world = self.session, self.setup.node.topics.world_frame
+        """Advance every session to ``t_end``, publishing each frame (then a ``/clock``) at
+        the time it becomes available; a frame available at ``t_end`` is published, its
+        clock is left to the caller."""
+        world = self.setup.node.topics.world_frame
         while True:
-            t_next = min(s.pending[0].available_at if s.pending else math.inf, s.next_frame)
+            t_next = min(min(s.pending[0].available_at if s.pending else math.inf,
+                             s.next_frame) for s in (v.session for v in self.vehicles))
             if t_next > t_end + TIME_TOL:
                 break
-            s.advance_to(max(t_next, s.t))
-            frames = s.frames_available(t_next)
-            for f in frames:
-                self.pub_pose.publish(pose_to_msg(f.stamp, f.p, f.R, frame_id=world))
-                self._last_frame_wall = time.monotonic()
-            if frames and t_next < t_end - TIME_TOL:
+            published = False
+            for v in self.vehicles:
+                s = v.session
+                s.advance_to(max(t_next, s.t))
+                for f in s.frames_available(t_next):
+                    v.pub_pose.publish(pose_to_msg(f.stamp, f.p, f.R, frame_id=world))
+                    self._last_frame_wall = time.monotonic()
+                    published = True
+            if published and t_next < t_end - TIME_TOL:
                 self._publish_clock(t_next)
-        s.advance_to(t_end)
+        for v in self.vehicles:
+            v.session.advance_to(t_end)
 
-    def _publish_truth(self, t: float) -> None:
+    def _publish_truth(self, v: Vehicle, t: float) -> None:
         tp = self.setup.node.topics
-        self.pub_truth.publish(odometry_to_msg(t, self.session.state.vehicle(),
-                                               frame_id=tp.world_frame,
-                                               child_frame_id=tp.body_frame))
+        v.pub_truth.publish(odometry_to_msg(t, v.session.state.vehicle(),
+                                            frame_id=tp.world_frame,
+                                            child_frame_id=tp.body_frame))
 
-    def _publish_disturbance(self, t: float) -> None:
-        s = self.session
-        d = lumped_disturbance(self.airframe, s.state, s.applied_command(), self.setup.nominal)
-        self.pub_dist.publish(vector_to_msg(t, d, frame_id=self.setup.node.topics.world_frame))
+    def _publish_disturbance(self, v: Vehicle, t: float) -> None:
+        s = v.session
+        d = lumped_disturbance(v.airframe, s.state, s.applied_command(), v.setup.nominal)
+        v.pub_dist.publish(vector_to_msg(t, d, frame_id=self.setup.node.topics.world_frame))
 
-    def _check_finite(self, t: float) -> None:
-        st, cmd = self.session.state, self.session.command
-        if not (math.isfinite(cmd.T) and np.isfinite(cmd.tau).all()
-                and np.isfinite(st.p).all() and np.isfinite(st.v).all()):
-            raise FloatingPointError(f"non-finite command or state at t={t:.3f}s")
+    def _publish_status(self) -> None:
+        """``sim/status`` at most every STATUS_PERIOD wall seconds."""
+        wall = time.monotonic()
+        if wall < self._next_status:
+            return
+        self._next_status = wall + STATUS_PERIOD
+        elapsed = 0.0 if self.start_wall is None else wall - self.start_wall
+        lag = self.lag
+        values: dict[str, object] = {
+            "mode": self.setup.node.mode, "sim_time_s": self.t, "wall_time_s": elapsed,
+            "real_time_factor": self.t / elapsed if elapsed > 0 else math.nan,
+            "lag_s": lag.now, "lag_max_s": lag.max, "max_lag_s": lag.bound,
+            "behind": lag.behind, "behind_episodes": lag.episodes,
+        }
+        for v in self.vehicles:
+            pre = f"{v.name}." if v.name else ""
+            values[f"{pre}commands_received"] = v.commands_received
+            values[f"{pre}command_age_s"] = v.command_age()
+        level = DiagnosticStatus.WARN if lag.behind else DiagnosticStatus.OK
+        text = (f"behind real time by {lag.now:.3f} s" if lag.behind
+                else f"{self.setup.node.mode}, t = {self.t:.2f} s")
+        msg = DiagnosticArray()
+        msg.header.stamp = time_msg(self.t)
+        msg.status = [DiagnosticStatus(level=level, name=self.node.get_fully_qualified_name(),
+                                       message=text, hardware_id="quadnn",
+                                       values=[KeyValue(key=k, value=fmt(x))
+                                               for k, x in values.items()])]
+        self.pub_status.publish(msg)
 
     # -- start-up ------------------------------------------------------------------------------
+
+    def topic_lines(self) -> str:
+        """The resolved topics, for the start-up log."""
+        parts = [f"{v.label}: poses on {v.pub_pose.topic_name}, commands from "
+                 f"{v.sub_cmd.topic_name}" for v in self.vehicles]
+        return "; ".join([*parts, f"clock on {self.pub_clock.topic_name}, status on "
+                                  f"{self.pub_status.topic_name}"])
 
     def wait_for_peers(self) -> None:
         """Spin until every endpoint in ``startup.*`` has its matched count (or time out)."""
         st = self.setup.node.startup
-        tp = self.setup.node.topics
-        want = [
-            (f"{tp.pose} subscriptions", self.pub_pose.get_subscription_count,
-             st.pose_subscribers),
-            (f"{CLOCK.name} subscriptions", self.pub_clock.get_subscription_count,
-             st.clock_subscribers),
-            (f"{tp.command} publishers", self.sub_cmd.get_publisher_count,
-             st.command_publishers),
-            ("ground-truth subscriptions", self.pub_truth.get_subscription_count,
-             st.truth_subscribers),
-            ("disturbance subscriptions", self.pub_dist.get_subscription_count,
-             st.truth_subscribers),
-        ]
+        want = [(f"{CLOCK.name} subscriptions", self.pub_clock.get_subscription_count,
+                 st.clock_subscribers)]
+        for v in self.vehicles:
+            want += [
+                (f"{v.pub_pose.topic_name} subscriptions", v.pub_pose.get_subscription_count,
+                 st.pose_subscribers),
+                (f"{v.sub_cmd.topic_name} publishers", v.sub_cmd.get_publisher_count,
+                 st.command_publishers),
+                (f"{v.pub_truth.topic_name} subscriptions", v.pub_truth.get_subscription_count,
+                 st.truth_subscribers),
+                (f"{v.pub_dist.topic_name} subscriptions", v.pub_dist.get_subscription_count,
+                 st.truth_subscribers),
+            ]
         deadline = time.monotonic() + st.timeout
         settled: float | None = None
         while True:
@@ -317,29 +589,32 @@ class SimNode:
         clocks = self.node.count_publishers(CLOCK.name)
         if clocks > 1:
             raise ProtocolError(f"{clocks - 1} other {CLOCK.name} publisher(s) on this ROS "
-                                "domain")
+                                "domain (one sim flies every vehicle: set vehicles)")
 
     # -- the loops -----------------------------------------------------------------------------
 
     def _tick(self, k: int, t: float) -> None:
-        """Control tick ``t_k``: truth and ``/clock``, the command, then the disturbance.
+        """Control tick ``t_k``: truth and ``/clock``, the commands, then the disturbances.
 
         As in :func:`~quadnn_core.sim.simulate`: the state is the one at ``t_k``, ``d`` is
         evaluated with the command held from ``t_k`` on.
         """
         self._run_to(t)
-        self._book_saturation()
-        self._publish_truth(t)
+        for v in self.vehicles:
+            v.book_saturation(self.ticks == 0)
+            self._publish_truth(v, t)
         if not self.realtime:
             self._frame_margin()
         self._publish_clock(t)
         if not self.realtime and k >= 1:
-            cmd = self._wait_command(t)
-            if cmd is not None:
-                self.session.set_command(cmd)
-        self._publish_disturbance(t)
-        self._check_finite(t)
+            for v, cmd in self._wait_commands(t):
+                v.session.set_command(cmd)
+        limit = self.setup.sim.divergence_error
+        for v in self.vehicles:
+            self._publish_disturbance(v, t)
+            v.check(t, limit)
         self.ticks += 1
+        self._publish_status()
 
     def _frame_margin(self) -> None:
         """Spin until ``frame_margin`` wall seconds have passed since the last frame."""
@@ -347,63 +622,89 @@ class SimNode:
         while (now := time.monotonic()) < wake:
             self.executor.spin_once(timeout_sec=wake - now)
 
-    def _book_saturation(self) -> None:
-        """Count the interval since the last tick as saturated if any rotor was clipped."""
-        if self.ticks:
-            self.saturated_ticks += int(self.session.saturated)
-        self.session.saturated = False
+    def _wait_commands(self, t: float) -> list[tuple[Vehicle, Command]]:
+        """Spin until every vehicle has a command stamped ``>= t - STAMP_TOL``; returns them.
 
-    def _wait_command(self, t: float) -> Command | None:
-        """Spin until a command stamped ``>= t - STAMP_TOL`` arrives and return it.
-
-        Before the first command ever, give up after ``startup.first_command_timeout`` and
-        return ``None`` (hold); afterwards, fail after ``command_timeout``.
+        A vehicle whose controller never answered yet is given up after
+        ``startup.first_command_timeout`` (it holds the hand-over thrust); otherwise the run
+        fails after ``command_timeout``.
         """
         cfg = self.setup.node
-        first = self.commands_used == 0
+
+        def missing() -> list[Vehicle]:
+            return [v for v in self.vehicles
+                    if v.latest is None or v.latest[0] < t - STAMP_TOL]
+
         t0 = time.monotonic()
-        deadline = t0 + (cfg.startup.first_command_timeout if first else cfg.command_timeout)
         resend = t0 + cfg.clock_republish
-        while self.latest is None or self.latest[0] < t - STAMP_TOL:
+        while waiting := missing():
+            first = all(v.commands_used == 0 for v in waiting)
+            deadline = t0 + (cfg.startup.first_command_timeout if first
+                             else cfg.command_timeout)
             now = time.monotonic()
             if now > deadline:
-                if first:
-                    self.unanswered_ticks += 1
-                    if self.unanswered_ticks > cfg.startup.max_unanswered_ticks:
+                late = [v for v in waiting if v.commands_used > 0]
+                if late:
+                    v = late[0]
+                    last = "none" if v.latest is None else f"{v.latest[0]:.6f} s"
+                    raise ProtocolError(
+                        f"no {v.sub_cmd.topic_name} stamped >= {t:.6f} s within "
+                        f"{cfg.command_timeout} s (last stamp: {last})")
+                for v in waiting:
+                    v.unanswered_ticks += 1
+                    if v.unanswered_ticks > cfg.startup.max_unanswered_ticks:
                         raise ProtocolError(
-                            f"no command on {cfg.topics.command} for the first "
-                            f"{self.unanswered_ticks} ticks (up to t = {t:.3f} s)")
+                            f"no command on {v.sub_cmd.topic_name} for the first "
+                            f"{v.unanswered_ticks} ticks (up to t = {t:.3f} s)")
                     self.node.get_logger().warning(
-                        f"no command for t = {t:.6f} s yet: holding the hand-over thrust")
-                    return None
-                last = "none" if self.latest is None else f"{self.latest[0]:.6f} s"
-                raise ProtocolError(
-                    f"no {cfg.topics.command} stamped >= {t:.6f} s within "
-                    f"{cfg.command_timeout} s (last stamp: {last})")
+                        f"no command for {v.label} at t = {t:.6f} s yet: holding the "
+                        "hand-over thrust")
+                break
             if now > resend:
                 self._publish_clock(t)
                 self.clock_republishes += 1
                 resend = now + cfg.clock_republish
             self.executor.spin_once(timeout_sec=max(0.0, min(resend, deadline) - now))
         self.waits.append(time.monotonic() - t0)
-        self.commands_used += 1
-        return self.latest[1]
+        out = []
+        for v in self.vehicles:
+            if v.latest is not None and v.latest[0] >= t - STAMP_TOL:
+                v.commands_used += 1
+                out.append((v, v.latest[1]))
+        return out
 
     def run_lockstep(self) -> None:
         duration = self.setup.sim.duration
+        self.start_wall = time.monotonic()
         k = 0
         while (t := k * self.ctrl_period) < duration - TIME_TOL:
             self._tick(k, t)
             k += 1
         self._run_to(duration)
-        self._book_saturation()
+        for v in self.vehicles:
+            v.book_saturation(False)
         self._frame_margin()
         self._publish_clock(duration)
 
+    def _serve(self, wake: float) -> None:
+        """Take what arrived: spin until ``wake`` (wall), or, when already late, take what is
+        ready without waiting (the commands are served either way)."""
+        self.executor.spin_once(timeout_sec=0.0)
+        while (now := time.monotonic()) < wake:
+            self.executor.spin_once(timeout_sec=wake - now)
+
+    def _stall(self, t: float) -> None:
+        st = self.setup.node.stall
+        if not self._stalled and 0.0 <= st.at <= t and st.duration > 0.0:
+            self._stalled = True
+            self.node.get_logger().info(f"stall: pausing {st.duration:g} s wall at t = "
+                                        f"{t:.3f} s (stall.*)")
+            time.sleep(st.duration)
 
     def run_realtime(self) -> None:
         cfg, duration = self.setup.node, self.setup.sim.duration
-        start = time.monotonic()
+        log = self.node.get_logger()
+        start = self.start_wall = time.monotonic()
         k, i = 0, 0
         while True:
             i += 1
@@ -413,41 +714,78 @@ class SimNode:
                 k += 1
             self._run_to(target)
             self._publish_clock(target)
+            self._stall(target)
+            note = self.lag.update(time.monotonic() - start - target, target)
+            if note is not None:
+                if self.lag.behind:
+                    log.warning(note)
+                else:
+                    log.info(note)
             if target >= duration - TIME_TOL:
                 break
-            wake = start + target
-            while (now := time.monotonic()) < wake:
-                self.executor.spin_once(timeout_sec=wake - now)
-        self._book_saturation()
+            self._serve(start + target)
+        if self.lag.behind:
+            self.lag.time_behind += duration - self.lag.behind_since
+        for v in self.vehicles:
+            v.book_saturation(False)
 
     def summary(self, status: str, wall: float) -> dict[str, Any]:
         w = np.array(self.waits) if self.waits else np.zeros(1)
-        sim_t = float(self.session.t)
-        return {
+        sim_t = self.t
+        per = {v.name or "": v.summary(self.ctrl_period) for v in self.vehicles}
+        total = {k: sum(p[k] for p in per.values())
+                 for k in ("commands_received", "commands_used", "unanswered_startup_ticks",
+                           "saturated_ticks")}
+        lag = self.lag
+        out: dict[str, Any] = {
             "status": status, "mode": self.setup.node.mode, "seed": self.setup.node.seed,
             "sim_time_s": sim_t, "wall_time_s": wall,
             "real_time_factor": sim_t / wall if wall > 0 else None,
-            "ticks": self.ticks, "saturated_ticks": self.saturated_ticks,
-            "saturation_time_s": self.saturated_ticks * self.ctrl_period,
+            "ticks": self.ticks, "saturated_ticks": total["saturated_ticks"],
+            "saturation_time_s": total["saturated_ticks"] * self.ctrl_period,
             "command_wait_median_s": float(np.median(w)), "command_wait_max_s": float(w.max()),
             "clock_republishes": self.clock_republishes,
-            "commands_received": self.commands_received,
-            "commands_used": self.commands_used,
-            "unanswered_startup_ticks": self.unanswered_ticks,
+            "commands_received": total["commands_received"],
+            "commands_used": total["commands_used"],
+            "unanswered_startup_ticks": total["unanswered_startup_ticks"],
         }
+        if self.realtime:
+            out.update(lag_max_s=lag.max,
+                       lag_mean_s=lag.total / lag.samples if lag.samples else None,
+                       max_lag_s=lag.bound, behind_episodes=lag.episodes,
+                       time_behind_s=lag.time_behind)
+        if len(self.vehicles) > 1 or self.vehicles[0].name:
+            out["vehicles"] = per
+        return out
+
+
+USAGE = f"""usage: sim [-h] --ros-args [--params-file FILE] [-p NAME:=VALUE] [-r __ns:=/NS]
+
+The {NODE_NAME} node: the vehicle(s) and {CLOCK.name}. Publishes {POSE.name}, {GROUND_TRUTH.name},
+{DISTURBANCE.name}, {SIM_STATUS.name}; takes {WRENCH.name}. mode:=lockstep (default: waits for each
+tick's command) or mode:=realtime (wall-paced; run the other nodes with use_sim_time:=true).
+vehicles:=[uav1,uav2] flies one vehicle per name on uav1/..., uav2/... . A params file keyed
+'{params_key(NODE_NAME)}:' applies under any namespace.
+  -h, --help   show this help and exit (the node is not started)
+Example: sim --ros-args --params-file params/sim.yaml -p mode:=realtime"""
 
 
 def main(argv: list[str] | None = None) -> int:
     """Console script ``sim``: ``sim --ros-args --params-file sim.yaml [-p mode:=realtime]``."""
+    args = sys.argv if argv is None else argv
+    if usage_requested(args):
+        print(USAGE)
+        return EXIT_OK
     # A child started with SIGINT ignored (a background job) would never see Ctrl-C.
     signal.signal(signal.SIGINT, signal.default_int_handler)
-    rclpy.init(args=sys.argv if argv is None else argv)
+    rclpy.init(args=args)
     sim: SimNode | None = None
     status, code = "completed", EXIT_OK
     t0 = time.monotonic()
     try:
         try:
             sim = SimNode()
+            check_params_files(args, sim.node.get_fully_qualified_name())
         except ConfigError as exc:
             print(f"{NODE_NAME}: error: {exc}", file=sys.stderr)
             return EXIT_CONFIG
@@ -459,7 +797,8 @@ def main(argv: list[str] | None = None) -> int:
             sim.wait_for_peers()
             t0 = time.monotonic()
             log.info(f"{sim.setup.node.mode}: {sim.setup.sim.duration} s, seed "
-                     f"{sim.setup.node.seed}, ticks at {sim.setup.sim.control_rate} Hz")
+                     f"{sim.setup.node.seed}, ticks at {sim.setup.sim.control_rate} Hz; "
+                     f"{sim.topic_lines()}")
             if sim.realtime:
                 sim.run_realtime()
             else:
@@ -470,13 +809,19 @@ def main(argv: list[str] | None = None) -> int:
         except FloatingPointError as exc:
             print(f"{NODE_NAME}: error: {exc}", file=sys.stderr)
             status, code = "nonfinite", EXIT_NONFINITE
+        except DivergedError as exc:
+            print(f"{NODE_NAME}: error: {exc}", file=sys.stderr)
+            status, code = "diverged", EXIT_NONFINITE
         except (KeyboardInterrupt, ExternalShutdownException):
             status, code = "interrupted", EXIT_INTERRUPTED
         wall = time.monotonic() - t0
         summ = sim.summary(status, wall)
         if status == "completed":
+            lag = (f"; lag behind the wall clock at most {summ['lag_max_s']:.3f} s, "
+                   f"{summ['behind_episodes']} episode(s) beyond {summ['max_lag_s']:g} s"
+                   if sim.realtime else "")
             log.info(f"done: {summ['sim_time_s']:.2f} s simulated in {wall:.2f} s wall "
-                     f"(x{summ['real_time_factor']:.2f} real time)")
+                     f"(x{summ['real_time_factor']:.2f} real time{lag})")
         if sim.setup.node.summary_path:
             path = Path(sim.setup.node.summary_path)
             path.parent.mkdir(parents=True, exist_ok=True)
