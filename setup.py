@@ -14,6 +14,7 @@ def _data_files() -> list[tuple[str, list[str]]]:
         (f"share/{PACKAGE_NAME}", ["package.xml"]),
         (f"share/{PACKAGE_NAME}/params", sorted(glob("params/*.yaml"))),
         (f"share/{PACKAGE_NAME}/params/scenarios", sorted(glob("params/scenarios/*.yaml"))),
+        (f"share/{PACKAGE_NAME}/params/clelia_mass", sorted(glob("params/clelia_mass/*.yaml"))),
         (f"share/{PACKAGE_NAME}/launch", sorted(glob("launch/*.py"))),
     ]
     return [(target, files) for target, files in entries if files]

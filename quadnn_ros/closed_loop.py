@@ -119,9 +119,10 @@ class LoopFiles:
             object.__setattr__(self, name, self.out / rel)
 
 
-def write_params_files(run: RunConfig, files: LoopFiles, *, controller: str, seed: int,
-                       frame_margin: float | None = None) -> None:
-    """The three ``--params-file`` files of the run (merged from params/ and the scenario)."""
+def node_params(run: RunConfig, *, controller: str, seed: int,
+                startup: dict[str, Any] | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The controller's and the sim's parameters for a scenario (merged from params/ and the
+    scenario): what flies it, with the controller on the sim's clock."""
     sc = run.scenario
     ctrl = dict(run.controller_params)
     ctrl.update(controller=controller, control_rate=float(run.sim.control_rate),
@@ -132,11 +133,30 @@ def write_params_files(run: RunConfig, files: LoopFiles, *, controller: str, see
     sim = {
         "airframe": to_mapping(run.airframe), "sim": to_mapping(run.sim),
         "mode": "lockstep", "seed": int(seed), "nominal": to_mapping(nominal),
-        "summary_path": str(files.sim_summary),
         # the controller and the recorder on /mocap/pose and /clock, the recorder on the truth
-        "startup": {"pose_subscribers": 2, "clock_subscribers": 2, "command_publishers": 1,
-                    "truth_subscribers": 1, "timeout": 60.0},
+        "startup": startup or {"pose_subscribers": 2, "clock_subscribers": 2,
+                               "command_publishers": 1, "truth_subscribers": 1},
     }
+    return ctrl, sim
+
+
+def dump_params(path: Path, node: str, params: dict[str, Any], header: str = "") -> None:
+    """One ``--params-file``, keyed for ``node`` under any namespace."""
+    path.write_text(header + yaml.safe_dump({params_key(node): {"ros__parameters": params}},
+                                            sort_keys=False))
+
+
+def write_params_files(run: RunConfig, files: LoopFiles, *, controller: str, seed: int,
+                       frame_margin: float | None = None, mode: str = "lockstep",
+                       sim_extra: dict[str, Any] | None = None) -> None:
+    """The three ``--params-file`` files of the run (merged from params/ and the scenario)."""
+    sc = run.scenario
+    ctrl, sim = node_params(run, controller=controller, seed=seed, startup={
+        "pose_subscribers": 2, "clock_subscribers": 2, "command_publishers": 1,
+        "truth_subscribers": 1, "timeout": 60.0})
+    sim["summary_path"] = str(files.sim_summary)
+    sim["mode"] = mode
+    sim.update(sim_extra or {})
     if frame_margin is not None:
         sim["frame_margin"] = float(frame_margin)
     # the recorder subscribes to the sim's topics only once the controller's are matched, so the
@@ -153,8 +173,25 @@ def write_params_files(run: RunConfig, files: LoopFiles, *, controller: str, see
     for path, node, params in ((files.controller_yaml, CONTROLLER_NODE, ctrl),
                                (files.sim_yaml, SIM_NODE, sim),
                                (files.recorder_yaml, RECORDER_NODE, rec)):
-        path.write_text(yaml.safe_dump({params_key(node): {"ros__parameters": params}},
-                                       sort_keys=False))
+        dump_params(path, node, params)
+
+
+def write_scenario_params(scenario: str, out: Path, *, controller: str = "nn",
+                          seed: int = 0) -> list[Path]:
+    """``out/controller.yaml`` and ``out/sim.yaml``: complete params files that fly
+    ``scenario`` with the nodes started by hand (the README's commands)."""
+    run = resolve_run(load_scenario(scenario))
+    ctrl, sim = node_params(run, controller=controller, seed=seed)
+    out.mkdir(parents=True, exist_ok=True)
+    head = (f"# {scenario}, controller {controller}, seed {seed}: {run.scenario.description}\n"
+            f"# (params/ merged with params/scenarios/{scenario}.yaml), written by\n"
+            f"#   python -m quadnn_ros.closed_loop --scenario {scenario} --write-params DIR\n")
+    paths = [out / "controller.yaml", out / "sim.yaml"]
+    dump_params(paths[0], CONTROLLER_NODE, ctrl,
+                head + "# use_sim_time: the sim (lockstep or realtime) publishes /clock.\n")
+    dump_params(paths[1], SIM_NODE, sim, head + "# startup: waits for the controller and a "
+                "recorder (2 pose and clock subscriptions, 1 ground-truth).\n")
+    return paths
 
 
 # -- processes ---------------------------------------------------------------------------------
@@ -286,8 +323,12 @@ def flight_metrics(log: SimLog, run: RunConfig, sim_summary: dict[str, Any], *,
 def run_closed_loop(scenario: str, out_dir: Path | str, *, duration: float | None = None,
                     seed: int = 0, controller: str = "nn", ss_start: float | None = None,
                     timeout: float | None = None, domain: int | None = None,
-                    frame_margin: float | None = None) -> dict[str, Any]:
+                    frame_margin: float | None = None, mode: str = "lockstep",
+                    sim_extra: dict[str, Any] | None = None) -> dict[str, Any]:
     """Fly ``scenario`` through the three ROS nodes; returns the metrics (also written).
+
+    ``mode``: the sim's (``lockstep`` | ``realtime``); ``sim_extra``: more sim parameters
+    (nested, e.g. ``{"stall": {"at": 10.0, "duration": 1.0}}``).
 
     Raises :class:`ConfigError` for bad input, :class:`LoopError` when the loop fails, and
     lets ``KeyboardInterrupt`` through after every child is gone.
@@ -301,7 +342,8 @@ def run_closed_loop(scenario: str, out_dir: Path | str, *, duration: float | Non
     files.out.mkdir(parents=True, exist_ok=True)
     for p in (files.bag, files.sim_summary, files.metrics, files.plot):
         p.unlink(missing_ok=True)
-    write_params_files(run, files, controller=controller, seed=seed, frame_margin=frame_margin)
+    write_params_files(run, files, controller=controller, seed=seed, frame_margin=frame_margin,
+                       mode=mode, sim_extra=sim_extra)
     domain = random.SystemRandom().randint(100, 200) if domain is None else domain
     limit = timeout if timeout is not None else 120.0 + 2.0 * run.sim.duration
     kids = Children(ros_env(domain), files.logs)
@@ -366,16 +408,30 @@ def build_parser() -> argparse.ArgumentParser:
                    help="sim frame_margin (wall s between a tick's last frame and its clock)")
     p.add_argument("--domain", type=int, default=None,
                    help="ROS_DOMAIN_ID (default: random in 100-200)")
+    p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
+                   help="the sim's mode (realtime: paced by the wall clock)")
+    p.add_argument("--write-params", type=Path, default=None, metavar="DIR",
+                   help="only write DIR/controller.yaml and DIR/sim.yaml for the scenario "
+                        "(complete params files for nodes started by hand) and exit")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if args.write_params is not None:
+        try:
+            for path in write_scenario_params(args.scenario, args.write_params,
+                                              controller=args.controller, seed=args.seed):
+                print(path)
+        except ConfigError as exc:
+            print(f"closed_loop: error: {exc}", file=sys.stderr)
+            return 2
+        return 0
     try:
         m = run_closed_loop(args.scenario, args.out, duration=args.duration, seed=args.seed,
                             controller=args.controller, ss_start=args.ss_start,
                             timeout=args.timeout, domain=args.domain,
-                            frame_margin=args.frame_margin)
+                            frame_margin=args.frame_margin, mode=args.mode)
     except ConfigError as exc:
         print(f"closed_loop: error: {exc}", file=sys.stderr)
         return 2

@@ -118,9 +118,10 @@ def start_sim(procs: Procs, duration: float, *extra: str, recorder: bool = False
     return summary
 
 
-def start_responder(procs: Procs, law: str = "hover") -> Path:
-    out = procs.tmp / "responder.json"
-    procs.start("responder", [sys.executable, __file__, "responder", str(out), law])
+def start_responder(procs: Procs, law: str = "hover", namespace: str = "") -> Path:
+    name = f"responder{namespace.replace('/', '_')}"
+    out = procs.tmp / f"{name}.json"
+    procs.start(name, [sys.executable, __file__, "responder", str(out), law, namespace])
     return out
 
 
@@ -133,11 +134,13 @@ def start_recorder(procs: Procs, bag: Path, *extra: str) -> None:
 
 # -- the scripted controller ---------------------------------------------------------------
 
-def responder_main(out: str, law: str = "hover") -> int:
+def responder_main(out: str, law: str = "hover", namespace: str = "") -> int:
     """A 45 Hz timer on the sim clock answering each tick; writes what it saw at SIGINT.
 
     ``hover``: the hover thrust. ``pd``: thrust from the height of the latest pose (a
     deterministic function of the frames, so any frame missed at a tick changes the flight).
+    ``far``: hover, and a reference 20 m away on the controller's reference topic.
+    ``namespace``: the node's (its relative topics follow it).
     Each tick first drains the queued poses: rclpy's executor takes one sample per
     subscription per wait and runs ready timers first, so without the drain a tick can run
     before the frames that preceded its /clock.
@@ -151,8 +154,9 @@ def responder_main(out: str, law: str = "hover") -> int:
 
     signal.signal(signal.SIGINT, signal.default_int_handler)
     rclpy.init()
-    node = rclpy.create_node("scripted_controller",
+    node = rclpy.create_node("scripted_controller", namespace=namespace or None,
                              parameter_overrides=[Parameter("use_sim_time", value=True)])
+    ref_pub = node.create_publisher(PoseStamped, ifc.REFERENCE.name, profile(ifc.REFERENCE))
     poses: list[float] = []
     cmds: list[tuple[float, float]] = []
     last: list[Any] = [None]
@@ -182,6 +186,11 @@ def responder_main(out: str, law: str = "hover") -> int:
         msg.wrench.force.z = thrust
         cmds.append((sec(msg.header.stamp), thrust))
         pub.publish(msg)
+        if law == "far":
+            ref = PoseStamped()
+            ref.header.stamp = msg.header.stamp
+            ref.pose.position.x, ref.pose.orientation.w = 20.0, 1.0
+            ref_pub.publish(ref)
 
     node.create_timer(1.0 / RATE, tick)
     try:
@@ -265,6 +274,43 @@ def test_realtime_sim_follows_the_wall_clock(tmp_path: Path) -> None:
     assert all(abs(t * 100.0 - round(t * 100.0)) < 1e-6 and t <= duration + 1e-9 for t in poses)
     # and the commands it received are the scripted controller's, held as they came
     assert 0 < s["commands_received"] <= len(seen["commands"])
+
+
+def test_a_stalled_realtime_sim_warns_once_per_episode_and_serves_commands_while_late(
+        tmp_path: Path) -> None:
+    """The sim is held up 1 s of wall time at t = 1 s (stall.*): it is then at least that far
+    behind, says so once per episode, and keeps taking the controller's commands."""
+    with processes(tmp_path) as procs:
+        got = start_responder(procs)
+        summary = start_sim(procs, 4.0, "mode:=realtime", "stall.at:=1.0",
+                            "stall.duration:=1.0")
+        assert procs.wait("sim", 60.0) == 0, procs.log("sim")
+        procs.interrupt("responder")
+    s = json.loads(summary.read_text())
+    log = procs.log("sim")
+    warnings = log.count("behind real time by")
+    print(f"\nstalled realtime sim: lag at most {s['lag_max_s']:.3f} s, "
+          f"{s['behind_episodes']} episode(s), {s['commands_received_behind']} of "
+          f"{s['commands_received']} commands taken while behind, x{s['real_time_factor']:.3f}")
+    assert s["status"] == "completed" and s["sim_time_s"] == 4.0
+    assert s["lag_max_s"] >= 1.0  # the stall itself: it slept that long
+    assert s["behind_episodes"] >= 1 and warnings == s["behind_episodes"]
+    assert s["commands_received_behind"] > 0  # served while late, not only when ahead
+    assert 0 < s["commands_received"] <= len(json.loads(got.read_text())["commands"])
+
+
+def test_the_sim_stops_a_vehicle_beyond_divergence_error_from_its_reference(
+        tmp_path: Path) -> None:
+    # Given a controller whose reference is 20 m from the vehicle, then the sim stops at the
+    # first tick after the reference arrives (sim.divergence_error = 10 m), exit code 3
+    with processes(tmp_path) as procs:
+        start_responder(procs, "far")
+        summary = start_sim(procs, 5.0)
+        assert procs.wait("sim", 60.0) == 3, procs.log("sim")
+    s = json.loads(summary.read_text())
+    assert s["status"] == "diverged" and s["sim_time_s"] < 1.0
+    assert "diverged: position error" in procs.log("sim")
+    assert "> sim.divergence_error = 10 m" in procs.log("sim")
 
 
 BAD_SIM_PARAMETERS = [
@@ -567,7 +613,7 @@ def test_sigkilled_recorder_leaves_its_complete_chunks_readable(tmp_path: Path) 
 
 if __name__ == "__main__":
     if sys.argv[1:2] == ["responder"]:
-        sys.exit(responder_main(sys.argv[2], *sys.argv[3:4]))
+        sys.exit(responder_main(sys.argv[2], *sys.argv[3:5]))
     if sys.argv[1:2] == ["silent"]:
         sys.exit(silent_main())
     sys.exit(f"usage: {sys.argv[0]} responder OUT.json | silent")

@@ -26,13 +26,15 @@ Modes (``mode``):
   control period. The node exits 0 after ``sim.duration``. Every output is a function of the
   seed and the commands, so the loop is deterministic when the controller's command is a
   function of the frames stamped up to ``t_k`` (see ``frame_margin`` for rclpy's executor).
-- ``realtime``: the session advances in ``realtime_chunk`` steps paced by the wall clock (the
-  sim is the clock source: the other nodes run with ``use_sim_time``), publishing frames at
-  their times and ``/clock`` after each chunk; commands are held from whenever they arrive.
-  After every chunk the node takes what arrived, also when it is late (then it does not wait,
-  and catches up). It measures its lag behind the wall clock and its real-time factor
-  (``sim/status`` at 2 Hz, and the summary), and warns once per episode of lag beyond
-  ``max_lag``. ``stall.*`` pauses it once on purpose (a test aid).
+- ``realtime``: paced by the wall clock (the sim is the clock source: the other nodes run
+  with ``use_sim_time``). From event to event (frames, control ticks, at most
+  ``realtime_chunk`` apart) it serves what arrives until the wall clock reaches the event,
+  then advances to it and publishes its frames, truth and ``/clock``. A command is applied at
+  the sim time of its arrival (the session is advanced to it first). When late the node does
+  not wait but still takes what arrived at every event, and catches up. It measures its lag
+  behind the wall clock and its real-time factor (``sim/status`` at 2 Hz, and the summary),
+  and warns once per episode of lag beyond ``max_lag``. ``stall.*`` pauses it once on purpose
+  (a test aid).
 
 Vehicles: ``vehicles: ['']`` (default) flies one vehicle on the node's own topics;
 ``vehicles: [uav1, uav2]`` flies one per name on ``uav1/mocap/pose``, ``uav1/cmd/wrench``, ...
@@ -57,6 +59,7 @@ import re
 import signal
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -193,8 +196,10 @@ class SimNodeConfig:
             "timers first, so a controller still holding two queued frames when the tick's "
             "clock lands computes without the last one; 0 is exact for a controller that "
             "drains its pose queue in the tick")
-    realtime_chunk: float = param(0.002, unit="s", lo=0.0, lo_open=True,
-                                  doc="realtime: sim time advanced per wall-paced step")
+    realtime_chunk: float = param(0.01, unit="s", lo=0.0, lo_open=True,
+                                  doc=f"realtime: longest sim-time step between two "
+                                      f"{CLOCK.name} messages (frames and control ticks send "
+                                      "one too)")
     max_lag: float = param(0.25, unit="s", lo=0.0, lo_open=True,
                            doc="realtime: warn (once per episode) when the sim is this far "
                                "behind the wall clock; the episode ends below half of it")
@@ -302,7 +307,11 @@ class Vehicle:
                                                 self._on_command, profile(WRENCH))
         self.sub_ref = node.create_subscription(PoseStamped, rel(topics.reference),
                                                 self._on_reference, profile(REFERENCE))
-        self.realtime = False
+        #: realtime: the sim time now (by the wall clock, at most the next event), else None
+        self.realtime: Callable[[], float] | None = None
+        self.behind: Callable[[], bool] = lambda: False
+        self.delays: list[float] = []  # realtime: sim s from a command's stamp to its use
+        self.received_behind = 0  # realtime: commands taken while behind the wall clock
         self.latest: tuple[float, Command] | None = None
         self.reference: Any = None  # NED position of the newest reference
         self.commands_received = 0
@@ -319,8 +328,12 @@ class Vehicle:
         stamp, cmd = wrench_from_msg(msg)
         self.latest = (stamp, cmd)
         self.commands_received += 1
-        if self.realtime:
-            self.session.set_command(cmd)
+        if self.realtime is not None:  # applied from the sim time of its arrival
+            s = self.session
+            s.advance_to(max(s.t, min(self.realtime(), s.next_frame)))
+            s.set_command(cmd)
+            self.delays.append(s.t - stamp)
+            self.received_behind += int(self.behind())
 
     def _on_reference(self, msg: Any) -> None:
         self.reference = pose_from_msg(msg)[1]
@@ -352,7 +365,11 @@ class Vehicle:
                            f"sim.divergence_error = {limit:g} m at t = {t:.3f} s")
 
     def summary(self, ctrl_period: float) -> dict[str, Any]:
+        d = np.array(self.delays) if self.delays else np.full(1, math.nan)
         return {"commands_received": self.commands_received,
+                "command_delay_median_s": float(np.median(d)),
+                "command_delay_max_s": float(d.max()),
+                "commands_received_behind": self.received_behind,
                 "commands_used": self.commands_used,
                 "unanswered_startup_ticks": self.unanswered_ticks,
                 "saturated_ticks": self.saturated_ticks,
@@ -430,8 +447,11 @@ class SimNode:
         self.vehicles = [Vehicle(n, v, cfg.topics, cfg.seed + k)
                          for k, v in enumerate(vehicles)]
         self.realtime = cfg.mode == "realtime"
-        for v in self.vehicles:
-            v.realtime = self.realtime
+        self._event_t = 0.0  # realtime: the sim time of the next event
+        if self.realtime:
+            for v in self.vehicles:
+                v.realtime = self._sim_now
+                v.behind = lambda: self.lag.behind
         self.pub_clock = n.create_publisher(Clock, CLOCK.name, profile(CLOCK))
         self.pub_status = n.create_publisher(DiagnosticArray, SIM_STATUS.name,
                                              profile(SIM_STATUS))
@@ -686,6 +706,12 @@ class SimNode:
         self._frame_margin()
         self._publish_clock(duration)
 
+    def _sim_now(self) -> float:
+        """Realtime: the sim time the wall clock says, never past the next event."""
+        if self.start_wall is None:
+            return 0.0
+        return min(time.monotonic() - self.start_wall, self._event_t)
+
     def _serve(self, wake: float) -> None:
         """Take what arrived: spin until ``wake`` (wall), or, when already late, take what is
         ready without waiting (the commands are served either way)."""
@@ -701,29 +727,39 @@ class SimNode:
                                         f"{t:.3f} s (stall.*)")
             time.sleep(st.duration)
 
+    def _next_event(self, t_tick: float) -> float:
+        """The next frame, control tick or clock step, whichever comes first."""
+        t_frame = min(min(s.pending[0].available_at if s.pending else math.inf, s.next_frame)
+                      for s in (v.session for v in self.vehicles))
+        return min(t_frame, t_tick, self._event_t + self.setup.node.realtime_chunk,
+                   self.setup.sim.duration)
+
     def run_realtime(self) -> None:
-        cfg, duration = self.setup.node, self.setup.sim.duration
+        duration = self.setup.sim.duration
         log = self.node.get_logger()
         start = self.start_wall = time.monotonic()
-        k, i = 0, 0
+        k = 0
         while True:
-            i += 1
-            target = min(duration, i * cfg.realtime_chunk)
-            while (t := k * self.ctrl_period) <= target + TIME_TOL and t < duration - TIME_TOL:
-                self._tick(k, t)
+            t_tick = k * self.ctrl_period if k * self.ctrl_period < duration - TIME_TOL \
+                else math.inf
+            t = self._event_t = self._next_event(t_tick)
+            self._serve(start + t)
+            self._stall(t)
+            if t >= t_tick - TIME_TOL:
+                self._tick(k, t_tick)
                 k += 1
-            self._run_to(target)
-            self._publish_clock(target)
-            self._stall(target)
-            note = self.lag.update(time.monotonic() - start - target, target)
+            else:
+                self._run_to(t)
+                self._publish_clock(t)
+                self._publish_status()
+            note = self.lag.update(time.monotonic() - start - t, t)
             if note is not None:
                 if self.lag.behind:
                     log.warning(note)
                 else:
                     log.info(note)
-            if target >= duration - TIME_TOL:
+            if t >= duration - TIME_TOL:
                 break
-            self._serve(start + target)
         if self.lag.behind:
             self.lag.time_behind += duration - self.lag.behind_since
         for v in self.vehicles:
@@ -754,6 +790,11 @@ class SimNode:
                        lag_mean_s=lag.total / lag.samples if lag.samples else None,
                        max_lag_s=lag.bound, behind_episodes=lag.episodes,
                        time_behind_s=lag.time_behind)
+        if self.realtime:
+            for key in ("command_delay_median_s", "command_delay_max_s",
+                        "commands_received_behind"):
+                vals = [p[key] for p in per.values()]
+                out[key] = sum(vals) if key == "commands_received_behind" else max(vals)
         if len(self.vehicles) > 1 or self.vehicles[0].name:
             out["vehicles"] = per
         return out
@@ -778,7 +819,11 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_OK
     # A child started with SIGINT ignored (a background job) would never see Ctrl-C.
     signal.signal(signal.SIGINT, signal.default_int_handler)
-    rclpy.init(args=args)
+    try:
+        rclpy.init(args=args)
+    except Exception as exc:  # rcl's command-line / params-file parser
+        print(f"{NODE_NAME}: cannot start: {' '.join(str(exc).split())}", file=sys.stderr)
+        return EXIT_CONFIG
     sim: SimNode | None = None
     status, code = "completed", EXIT_OK
     t0 = time.monotonic()
