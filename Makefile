@@ -14,6 +14,8 @@ PIP_VERSION := 26.3
 PYTHON      ?= $(shell command -v python3.11 2>/dev/null || command -v python3 2>/dev/null)
 
 OUT         ?= out/run
+# make run VEHICLES=2: one sim flies uav1, uav2, each with its controller and recorder
+VEHICLES    ?= 1
 PYTEST_ARGS ?=
 # pytest workers (pytest-xdist): one more than cores, since a worker whose test waits on its
 # ROS subprocesses (discovery, lockstep hand-offs) leaves its core idle; with one per core the
@@ -50,8 +52,8 @@ pytest: $(STAMP)
 	$(VENV_BIN)/pytest -n $(PYTEST_JOBS) --dist loadfile $(PYTEST_ARGS)
 
 run: $(STAMP)
-	$(VENV_PY) -m quadnn_ros.closed_loop --scenario clelia_mass --duration 60 --out "$(OUT)"
-	@echo "Metrics: $(OUT)/metrics.json  Bag: $(OUT)/flight.mcap  Plot: $(OUT)/flight.png"
+	$(VENV_PY) -m quadnn_ros.closed_loop --scenario clelia_mass --duration 60 --out "$(OUT)" \
+	  --vehicles $(VEHICLES)
 
 # Re-record the golden bags of test/data (when a controller's behaviour changes on purpose).
 golden: $(STAMP)

@@ -146,34 +146,52 @@ def dump_params(path: Path, node: str, params: dict[str, Any], header: str = "")
                                             sort_keys=False))
 
 
+def vehicle_names(n: int) -> list[str]:
+    """``['']`` for one vehicle (the root namespace), else ``uav1 ... uavN``."""
+    if n < 1:
+        raise ConfigError("--vehicles", "vehicles", f"{n}: expected at least 1")
+    return [""] if n == 1 else [f"uav{k + 1}" for k in range(n)]
+
+
 def write_params_files(run: RunConfig, files: LoopFiles, *, controller: str, seed: int,
                        frame_margin: float | None = None, mode: str = "lockstep",
-                       sim_extra: dict[str, Any] | None = None) -> None:
-    """The three ``--params-file`` files of the run (merged from params/ and the scenario)."""
+                       sim_extra: dict[str, Any] | None = None,
+                       vehicles: list[tuple[str, LoopFiles]] | None = None) -> None:
+    """The ``--params-file`` files of the run (merged from params/ and the scenario): the
+    sim's in ``files``, a controller's and a recorder's per vehicle (``vehicles``: name and
+    folder; default one vehicle in ``files``)."""
     sc = run.scenario
+    vehicles = vehicles or [("", files)]
+    n = len(vehicles)
     ctrl, sim = node_params(run, controller=controller, seed=seed, startup={
-        "pose_subscribers": 2, "clock_subscribers": 2, "command_publishers": 1,
+        "pose_subscribers": 2, "clock_subscribers": 2 * n, "command_publishers": 1,
         "truth_subscribers": 1, "timeout": 60.0})
     sim["summary_path"] = str(files.sim_summary)
     sim["mode"] = mode
+    if n > 1:  # vehicle k draws its noise from seed + k (the sim node's rule)
+        sim["vehicles"] = [name for name, _ in vehicles]
     sim.update(sim_extra or {})
     if frame_margin is not None:
         sim["frame_margin"] = float(frame_margin)
-    # the recorder subscribes to the sim's topics only once the controller's are matched, so the
-    # sim, which waits for the recorder's subscriptions, starts with everything recorded
-    # ... and, once the controller's parameters are stored in the bag (quadnn replay --check)
-    run_meta = {"scenario": sc.name, "controller": controller, "seed": int(seed),
-                "duration": float(run.sim.duration), "metrics": dict(sc.metrics),
-                "divergence_error": float(run.sim.divergence_error)}
-    rec = {"output": str(files.bag), "wait_for_publishers": list(CONTROLLER_TOPICS),
-           "wait_for_parameters": True, "metadata": yaml.safe_dump(run_meta, sort_keys=False),
-           # receive times on the sim clock, like `ros2 bag record --use-sim-time`: a replay
-           # then plays the flight at its own pace and the stamps and log times share a base
-           "use_sim_time": True}
-    for path, node, params in ((files.controller_yaml, CONTROLLER_NODE, ctrl),
-                               (files.sim_yaml, SIM_NODE, sim),
-                               (files.recorder_yaml, RECORDER_NODE, rec)):
-        dump_params(path, node, params)
+    dump_params(files.sim_yaml, SIM_NODE, sim)
+    for k, (name, vf) in enumerate(vehicles):
+        vf.out.mkdir(parents=True, exist_ok=True)
+        # the recorder subscribes to the sim's topics only once the controller's are matched,
+        # so the sim, which waits for the recorder's subscriptions, starts with everything
+        # recorded ... and once the controller's parameters are in the bag (replay --check)
+        run_meta = {"scenario": sc.name, "controller": controller, "seed": int(seed) + k,
+                    "duration": float(run.sim.duration), "metrics": dict(sc.metrics),
+                    "divergence_error": float(run.sim.divergence_error)}
+        if name:
+            run_meta["vehicle"] = name
+        rec = {"output": str(vf.bag), "wait_for_publishers": list(CONTROLLER_TOPICS),
+               "wait_for_parameters": True,
+               "metadata": yaml.safe_dump(run_meta, sort_keys=False),
+               # receive times on the sim clock, like `ros2 bag record --use-sim-time`: a
+               # replay then plays the flight at its own pace, stamps and log times on one base
+               "use_sim_time": True}
+        dump_params(vf.controller_yaml, CONTROLLER_NODE, ctrl)
+        dump_params(vf.recorder_yaml, RECORDER_NODE, rec)
 
 
 def write_scenario_params(scenario: str, out: Path, *, controller: str = "nn",
@@ -196,12 +214,14 @@ def write_scenario_params(scenario: str, out: Path, *, controller: str = "nn",
 
 # -- processes ---------------------------------------------------------------------------------
 
-def node_command(name: str, params_file: Path) -> list[str]:
-    """The installed console script next to this interpreter, else ``python -m``."""
+def node_command(name: str, params_file: Path, namespace: str = "") -> list[str]:
+    """The installed console script next to this interpreter, else ``python -m``; under
+    ``namespace`` (``''``: the root)."""
     exe = Path(sys.executable).parent / name
     head = [str(exe)] if exe.is_file() and os.access(exe, os.X_OK) else \
         [sys.executable, "-m", f"quadnn_ros.nodes.{name}"]
-    return [*head, "--ros-args", "--params-file", str(params_file)]
+    ns = ["-r", f"__ns:=/{namespace}"] if namespace else []
+    return [*head, "--ros-args", *ns, "--params-file", str(params_file)]
 
 
 def ros_env(domain: int) -> dict[str, str]:
@@ -228,14 +248,17 @@ class Children:
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
         self._logs: list[Any] = []
 
-    def start(self, name: str, params_file: Path) -> subprocess.Popen[bytes]:
+    def start(self, name: str, params_file: Path, namespace: str = "") -> subprocess.Popen[bytes]:
+        """Start node ``name`` (under ``namespace``); known as ``name`` or ``name_NS``."""
         self.logs.mkdir(parents=True, exist_ok=True)
-        log = (self.logs / f"{name}.log").open("wb")
+        key = f"{name}_{namespace}" if namespace else name
+        log = (self.logs / f"{key}.log").open("wb")
         self._logs.append(log)
-        proc = subprocess.Popen(node_command(name, params_file), env=self.env, stdout=log,
+        proc = subprocess.Popen(node_command(name, params_file, namespace), env=self.env,
+                                stdout=log,
                                 stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                 preexec_fn=_child_setup)  # no threads in this process
-        self.procs[name] = proc
+        self.procs[key] = proc
         return proc
 
     def stop(self, names: tuple[str, ...], *, grace: float = 10.0) -> None:
@@ -254,9 +277,9 @@ class Children:
                     self.procs[n].wait(timeout=max(0.0, deadline - time.monotonic()))
 
     def stop_all(self) -> None:
-        # sim first (no new data), controller next, recorder last (it drains its queues)
-        self.stop(("sim", "controller"), grace=5.0)
-        self.stop(("recorder",), grace=10.0)
+        # sim first (no new data), controllers next, recorders last (they drain their queues)
+        self.stop(tuple(n for n in self.procs if not n.startswith("recorder")), grace=5.0)
+        self.stop(tuple(n for n in self.procs if n.startswith("recorder")), grace=10.0)
         for p in self.procs.values():  # sweep the groups for anything a node left behind
             with contextlib.suppress(ProcessLookupError, PermissionError):
                 os.killpg(p.pid, signal.SIGKILL)
@@ -324,11 +347,15 @@ def run_closed_loop(scenario: str, out_dir: Path | str, *, duration: float | Non
                     seed: int = 0, controller: str = "nn", ss_start: float | None = None,
                     timeout: float | None = None, domain: int | None = None,
                     frame_margin: float | None = None, mode: str = "lockstep",
-                    sim_extra: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Fly ``scenario`` through the three ROS nodes; returns the metrics (also written).
+                    sim_extra: dict[str, Any] | None = None,
+                    vehicles: int = 1) -> dict[str, Any]:
+    """Fly ``scenario`` through the ROS nodes; returns the metrics (also written).
 
     ``mode``: the sim's (``lockstep`` | ``realtime``); ``sim_extra``: more sim parameters
-    (nested, e.g. ``{"stall": {"at": 10.0, "duration": 1.0}}``).
+    (nested, e.g. ``{"stall": {"at": 10.0, "duration": 1.0}}``, ``{"uav1": {"faults":
+    [...]}}``). ``vehicles`` > 1: one sim flies ``uav1 ... uavN`` (seed + k), each with its
+    controller and recorder under ``/uavK``; each vehicle's files go to ``out_dir/uavK`` and
+    the result is ``{"vehicles": {name: metrics}, "closed_loop": ...}``.
 
     Raises :class:`ConfigError` for bad input, :class:`LoopError` when the loop fails, and
     lets ``KeyboardInterrupt`` through after every child is gone.
@@ -339,23 +366,29 @@ def run_closed_loop(scenario: str, out_dir: Path | str, *, duration: float | Non
     overrides = {} if duration is None else {"duration": float(duration)}
     run = resolve_run(sc, sim_overrides=overrides)
     files = LoopFiles(Path(out_dir))
+    fleet = [(name, LoopFiles(files.out / name) if name else files)
+             for name in vehicle_names(vehicles)]
     files.out.mkdir(parents=True, exist_ok=True)
-    for p in (files.bag, files.sim_summary, files.metrics, files.plot):
-        p.unlink(missing_ok=True)
+    for _name, vf in fleet:
+        for p in (vf.bag, vf.metrics, vf.plot):
+            p.unlink(missing_ok=True)
+    files.sim_summary.unlink(missing_ok=True)
     write_params_files(run, files, controller=controller, seed=seed, frame_margin=frame_margin,
-                       mode=mode, sim_extra=sim_extra)
+                       mode=mode, sim_extra=sim_extra, vehicles=fleet)
     domain = random.SystemRandom().randint(100, 200) if domain is None else domain
-    limit = timeout if timeout is not None else 120.0 + 2.0 * run.sim.duration
+    limit = timeout if timeout is not None else 120.0 + 2.0 * run.sim.duration * len(fleet)
     kids = Children(ros_env(domain), files.logs)
     t0 = time.monotonic()
     with _terminate_as_interrupt():
         try:
-            kids.start("controller", files.controller_yaml)
-            kids.start("recorder", files.recorder_yaml)
+            for name, vf in fleet:
+                kids.start("controller", vf.controller_yaml, name)
+                kids.start("recorder", vf.recorder_yaml, name)
             sim = kids.start("sim", files.sim_yaml)
+            peers = [n for n in kids.procs if n != "sim"]
             deadline = t0 + limit
             while sim.poll() is None:
-                for name in ("controller", "recorder"):
+                for name in peers:
                     if kids.procs[name].poll() is not None:
                         raise LoopError(f"{name} exited with {kids.procs[name].returncode}: "
                                         f"{kids.log_tail(name)}")
@@ -369,28 +402,33 @@ def run_closed_loop(scenario: str, out_dir: Path | str, *, duration: float | Non
             kids.stop_all()
     if rc not in (SIM_OK, SIM_NONFINITE):
         raise LoopError(f"sim exited with {rc}: {kids.log_tail('sim')}")
-    rec_rc = kids.procs["recorder"].returncode
-    if rec_rc != 0:
-        raise LoopError(f"recorder exited with {rec_rc}: {kids.log_tail('recorder')}")
+    for name in kids.procs:
+        if name.startswith("recorder") and kids.procs[name].returncode != 0:
+            raise LoopError(f"{name} exited with {kids.procs[name].returncode}: "
+                            f"{kids.log_tail(name)}")
     summary = json.loads(files.sim_summary.read_text()) if files.sim_summary.exists() else {}
-    log, counts = read_flight(files.bag)
-    log.controller = controller
-    log.meta.update(scenario=sc.name, seed=seed, controller=controller)
-    m = flight_metrics(log, run, summary, ss_start=ss_start)
-    sim_wall = float(summary.get("wall_time_s", math.nan))
-    m["wall_time_s"] = wall
-    m["closed_loop"] = {
-        "domain_id": domain, "wall_time_s": wall,
-        "real_time_factor": run.sim.duration / wall,
-        "sim_loop_wall_time_s": sim_wall,
-        "sim_loop_real_time_factor": summary.get("real_time_factor"),
-        "rows": len(log.t), "message_counts": counts, "sim": summary,
-    }
-    files.metrics.write_text(json.dumps(m, indent=2) + "\n")
-    plot_flight(log, files.plot, ss_start=float(m["ss_start_s"]),
-                title=f"{sc.name} / {controller} / seed {seed}: ROS closed loop "
-                      f"({run.sim.duration:g} s in {wall:.1f} s wall)")
-    return m
+    loop = {"domain_id": domain, "wall_time_s": wall,
+            "real_time_factor": run.sim.duration / wall,
+            "sim_loop_wall_time_s": float(summary.get("wall_time_s", math.nan)),
+            "sim_loop_real_time_factor": summary.get("real_time_factor"), "sim": summary}
+    out: dict[str, Any] = {}
+    for k, (name, vf) in enumerate(fleet):
+        log, counts = read_flight(vf.bag)
+        log.controller = controller
+        log.meta.update(scenario=sc.name, seed=seed + k, controller=controller)
+        m = flight_metrics(log, run, {**summary, **summary.get("vehicles", {}).get(name, {})},
+                           ss_start=ss_start)
+        m["wall_time_s"] = wall
+        m["closed_loop"] = {**loop, "rows": len(log.t), "message_counts": counts}
+        vf.metrics.write_text(json.dumps(m, indent=2) + "\n")
+        who = f"{name}, " if name else ""
+        plot_flight(log, vf.plot, ss_start=float(m["ss_start_s"]),
+                    title=f"{sc.name} / {controller} / {who}seed {seed + k}: ROS closed loop "
+                          f"({run.sim.duration:g} s in {wall:.1f} s wall)")
+        out[name] = m
+    if len(fleet) == 1:
+        return out[""]
+    return {"vehicles": out, "closed_loop": loop}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -410,6 +448,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ROS_DOMAIN_ID (default: random in 100-200)")
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
                    help="the sim's mode (realtime: paced by the wall clock)")
+    p.add_argument("--vehicles", type=int, default=1,
+                   help="fly this many vehicles (uav1 ... uavN, seed + k) with one sim, each "
+                        "with its own controller and recorder under /uavK")
     p.add_argument("--write-params", type=Path, default=None, metavar="DIR",
                    help="only write DIR/controller.yaml and DIR/sim.yaml for the scenario "
                         "(complete params files for nodes started by hand) and exit")
@@ -431,7 +472,8 @@ def main(argv: list[str] | None = None) -> int:
         m = run_closed_loop(args.scenario, args.out, duration=args.duration, seed=args.seed,
                             controller=args.controller, ss_start=args.ss_start,
                             timeout=args.timeout, domain=args.domain,
-                            frame_margin=args.frame_margin, mode=args.mode)
+                            frame_margin=args.frame_margin, mode=args.mode,
+                            vehicles=args.vehicles)
     except ConfigError as exc:
         print(f"closed_loop: error: {exc}", file=sys.stderr)
         return 2
@@ -441,18 +483,24 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("closed_loop: interrupted; every node stopped", file=sys.stderr)
         return 130
+    fleet = m["vehicles"] if "vehicles" in m else {"": m}
     cl = m["closed_loop"]
-    print(json.dumps({k: v for k, v in m.items() if k != "closed_loop"}, indent=2))
-    ss = m["ss_mean_err_m"]
-    print(f"{args.scenario} {args.controller} seed={args.seed}: {m['status']}, steady-state "
-          f"mean error {'n/a' if ss is None else f'{100.0 * ss:.2f} cm'} (t >= "
-          f"{m['ss_start_s']:g} s); {m['duration_s'] + 0.0:.1f} s flown in "
+    if len(fleet) == 1:
+        print(json.dumps({k: v for k, v in m.items() if k != "closed_loop"}, indent=2))
+    for k, (name, vm) in enumerate(fleet.items()):
+        ss = vm["ss_mean_err_m"]
+        who = f" {name}" if name else ""
+        print(f"{args.scenario} {args.controller}{who} seed={args.seed + k}: {vm['status']}, "
+              f"steady-state mean error {'n/a' if ss is None else f'{100.0 * ss:.2f} cm'} "
+              f"(t >= {vm['ss_start_s']:g} s)")
+        files = LoopFiles(args.out / name) if name else LoopFiles(args.out)
+        for p in (files.metrics, files.bag, files.plot):
+            print(p)
+    print(f"{next(iter(fleet.values()))['duration_s'] + 0.0:.1f} s flown in "
           f"{cl['wall_time_s']:.1f} s wall, x{cl['real_time_factor']:.2f} real time (sim loop "
           f"alone x{cl['sim_loop_real_time_factor'] or math.nan:.2f})")
-    files = LoopFiles(args.out)
-    for p in (files.metrics, files.bag, files.plot):
-        print(p)
-    return 0 if m["status"] == ExitStatus.COMPLETED.value else 3
+    done = all(vm["status"] == ExitStatus.COMPLETED.value for vm in fleet.values())
+    return 0 if done else 3
 
 
 if __name__ == "__main__":

@@ -118,6 +118,63 @@ def test_ros_closed_loop_is_deterministic_for_a_seed(
     np.testing.assert_array_equal(a.d_hat, full.d_hat[:n])
 
 
+def _failsafe_modes(bag: Path, topic: str) -> list[tuple[float, str, str]]:
+    """(stamp s, failsafe.mode, failsafe.recent) of every controller status in the bag."""
+    from msg_bridge.bag import open_bag
+
+    b = open_bag(bag)
+    out = []
+    for m in b.messages([topic]):
+        for st in b.decode(m).status:
+            kv = {v.key: v.value for v in st.values}
+            out.append((m.publish_time * 1e-9, kv["failsafe.mode"], kv["failsafe.recent"]))
+    return out
+
+
+@pytest.mark.slow
+@needs_controller
+def test_two_vehicles_fly_at_once_and_a_mocap_blackout_holds_only_its_own(
+        clelia_mass_20s: tuple[Path, dict[str, Any]], tmp_path: Path) -> None:
+    # Given one sim flying uav1 (seed 0) and uav2 (seed 1), each with its controller and
+    # recorder under its namespace, and a 1 s mocap blackout on uav1 at t = 3 s
+    from msg_bridge.bag import open_bag
+    from quadnn_ros.closed_loop import read_flight, run_closed_loop
+
+    m = run_closed_loop("clelia_mass", tmp_path, duration=6.0, seed=0, vehicles=2,
+                        domain=random_domain(),
+                        sim_extra={"uav1": {"faults": ["blackout:3.0:1.0"]}})
+    fleet = m["vehicles"]
+    assert set(fleet) == {"uav1", "uav2"}
+    assert all(v["status"] == "completed" for v in fleet.values())
+    status = {n: _failsafe_modes(tmp_path / n / "flight.mcap",
+                                 ifc.resolve(ifc.STATUS.name, f"/{n}")) for n in fleet}
+    # then uav1 went to HOLD during its blackout and came back, while uav2 stayed nominal
+    hold = [t for t, mode, _ in status["uav1"] if mode == "hold"]
+    assert hold and all(3.0 < t < 4.5 for t in hold), status["uav1"]
+    assert status["uav1"][-1][1] == "nominal" and "nominal->hold" in status["uav1"][-1][2]
+    assert {mode for _, mode, _ in status["uav2"]} == {"nominal"}
+    assert status["uav2"][-1][2] == "none"  # no transition at all
+    # ... each bag holds its own vehicle's topics only (and the global clock and events)
+    for n in fleet:
+        topics = set(open_bag(tmp_path / n / "flight.mcap").topics())
+        assert all(t.startswith(f"/{n}/") or t in (ifc.CLOCK.name, ifc.PARAMETER_EVENTS.name)
+                   for t in topics), topics
+    # ... and the vehicles do not disturb each other: before its blackout, uav1 flew exactly
+    # the single-vehicle flight of its seed
+    one = read_flight(clelia_mass_20s[0] / "flight.mcap")[0]
+    a = read_flight(tmp_path / "uav1" / "flight.mcap")[0]
+    n = int(np.searchsorted(a.t, 3.0))
+    assert n > 100
+    np.testing.assert_array_equal(a.t[:n], one.t[:n])
+    np.testing.assert_array_equal(a.p[:n], one.p[:n])
+    # ... and replay --check finds the namespaced controller's parameters and topics
+    from quadnn_tools.replay import check_bag
+
+    report = check_bag(tmp_path / "uav2" / "flight.mcap")
+    assert report.ok and report.topic == ifc.resolve(ifc.WRENCH.name, "/uav2"), report.text()
+    assert live_processes_of_domain(m["closed_loop"]["domain_id"]) == []
+
+
 @pytest.mark.slow
 @needs_controller
 def test_interrupting_the_runner_stops_every_node_and_keeps_the_bag_readable(
