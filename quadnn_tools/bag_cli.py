@@ -34,8 +34,11 @@ from msg_bridge.interfaces import CLOCK, POSE, WRENCH
 
 
 def _topics(args: argparse.Namespace) -> Any:
+    """The options' topics; None without any (the bag's own: root or its one namespace)."""
     from quadnn_tools.topics import FlightTopics
 
+    if not (args.namespace or args.pose_topic or args.wrench_topic):
+        return None
     return FlightTopics.resolve(args.namespace, pose=args.pose_topic, wrench=args.wrench_topic)
 
 
@@ -88,9 +91,10 @@ def cmd_plot(args: argparse.Namespace) -> int:
         run_description,
         window_note,
     )
+    from quadnn_tools.topics import FlightTopics
 
-    tp = _topics(args)
     bag = open_bag(args.bag)
+    tp = _topics(args) or FlightTopics.found(bag)
     counts = bag.counts()
     if not counts.get(tp.wrench):
         require_poses(bag, tp)

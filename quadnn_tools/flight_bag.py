@@ -171,7 +171,6 @@ def read_flight(path: Path | str | Bag, topics: FlightTopics | None = None
     Raises :class:`~msg_bridge.bag.BagError` for a damaged bag or one without the commands or
     any vehicle state (neither ground truth nor mocap poses).
     """
-    tp = topics or FlightTopics()
     from msg_bridge.messages import (
         odometry_from_msg,
         pose_from_msg,
@@ -180,6 +179,7 @@ def read_flight(path: Path | str | Bag, topics: FlightTopics | None = None
     )
 
     bag = path if isinstance(path, Bag) else open_bag(path)
+    tp = topics or FlightTopics.found(bag)
     counts = bag.counts()
     bag.require(tp.wrench, "the controller's commands: one row per command",
                 hint=candidates(bag, ifc.WRENCH.type, "--wrench-topic", WRENCH))
@@ -278,8 +278,8 @@ def bag_metrics(path: Path | str, *, ss_start: float | None = None,
     ``notes`` (why a metric is null); a bag with poses but no commands gives only those."""
     from quadnn_core.metrics import metrics_of
 
-    tp = topics or FlightTopics()
     bag = open_bag(path)
+    tp = topics or FlightTopics.found(bag)
     counts = bag.counts()
     if not counts.get(tp.wrench):
         require_poses(bag, tp)
@@ -458,7 +458,7 @@ def _stream_line(ps: dict[str, Any]) -> str:
 def describe(bag: Bag, topics: FlightTopics | None = None) -> str:
     """``quadnn bag info``: storage, profile, damage, topics with types and counts, metadata
     names, and what the poses tell (:func:`pose_stream`)."""
-    tp = topics or FlightTopics()
+    tp = topics or FlightTopics.found(bag)
     lines = [f"{bag.path}: {bag.storage}, profile {bag.profile or '-'}, library "
              f"{bag.library or '-'}, {len(bag)} messages, "
              + ("complete" if bag.complete else f"DAMAGED: {bag.damage}")]
@@ -520,7 +520,7 @@ def write_sim_bag(log: SimLog, path: Path | str, *, run: dict[str, Any] | None =
             if np.isfinite(log.d_true[i]).all():
                 msgs.append((ifc.DISTURBANCE, vector_to_msg(t, log.d_true[i])))
             for topic, msg in msgs:
-                w.write_message(topic.name, topic.type, msg, ns, ns)
+                w.write_message(ifc.resolve(topic.name), topic.type, msg, ns, ns)
                 n += 1
         w.finish()
     return n

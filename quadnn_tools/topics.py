@@ -59,6 +59,23 @@ class FlightTopics:
         return out
 
 
+    @classmethod
+    def found(cls, bag: Bag) -> FlightTopics:
+        """The defaults as ``bag`` recorded them: in the root namespace, or under the one
+        namespace that has them (a vehicle's bag, ``/uav1/mocap/pose``). Raises
+        :class:`~msg_bridge.bag.BagError` if several namespaces do (``--namespace`` picks)."""
+        from msg_bridge.bag import BagError
+
+        names = bag.topics()
+        out = {}
+        for f in fields(cls):
+            try:
+                out[f.name] = ifc.find_topic(names, f.default) or in_namespace("", f.default)
+            except ValueError as exc:
+                raise BagError(bag.path, f"{exc} (--namespace picks one)", f.default) from None
+        return cls(**out)
+
+
 def candidates(bag: Bag, type_name: str, option: str, default: str = "") -> str:
     """A hint naming the bag's topics of ``type_name`` and the option that picks one (and the
     namespace, for a topic that is ``default`` under one)."""

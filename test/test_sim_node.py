@@ -38,6 +38,11 @@ RATE = 45.0
 pytest.importorskip("rclpy")
 
 
+
+def bag_name(topic: ifc.Topic) -> str:
+    """A quadnn topic as a root-namespace node records it."""
+    return ifc.resolve(topic.name)
+
 def ros_env(domain: int) -> dict[str, str]:
     env = dict(os.environ)
     env.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
@@ -113,9 +118,10 @@ def start_sim(procs: Procs, duration: float, *extra: str, recorder: bool = False
     return summary
 
 
-def start_responder(procs: Procs, law: str = "hover") -> Path:
-    out = procs.tmp / "responder.json"
-    procs.start("responder", [sys.executable, __file__, "responder", str(out), law])
+def start_responder(procs: Procs, law: str = "hover", namespace: str = "") -> Path:
+    name = f"responder{namespace.replace('/', '_')}"
+    out = procs.tmp / f"{name}.json"
+    procs.start(name, [sys.executable, __file__, "responder", str(out), law, namespace])
     return out
 
 
@@ -128,11 +134,13 @@ def start_recorder(procs: Procs, bag: Path, *extra: str) -> None:
 
 # -- the scripted controller ---------------------------------------------------------------
 
-def responder_main(out: str, law: str = "hover") -> int:
+def responder_main(out: str, law: str = "hover", namespace: str = "") -> int:
     """A 45 Hz timer on the sim clock answering each tick; writes what it saw at SIGINT.
 
     ``hover``: the hover thrust. ``pd``: thrust from the height of the latest pose (a
     deterministic function of the frames, so any frame missed at a tick changes the flight).
+    ``far``: hover, and a reference 20 m away on the controller's reference topic.
+    ``namespace``: the node's (its relative topics follow it).
     Each tick first drains the queued poses: rclpy's executor takes one sample per
     subscription per wait and runs ready timers first, so without the drain a tick can run
     before the frames that preceded its /clock.
@@ -146,8 +154,9 @@ def responder_main(out: str, law: str = "hover") -> int:
 
     signal.signal(signal.SIGINT, signal.default_int_handler)
     rclpy.init()
-    node = rclpy.create_node("scripted_controller",
+    node = rclpy.create_node("scripted_controller", namespace=namespace or None,
                              parameter_overrides=[Parameter("use_sim_time", value=True)])
+    ref_pub = node.create_publisher(PoseStamped, ifc.REFERENCE.name, profile(ifc.REFERENCE))
     poses: list[float] = []
     cmds: list[tuple[float, float]] = []
     last: list[Any] = [None]
@@ -177,6 +186,11 @@ def responder_main(out: str, law: str = "hover") -> int:
         msg.wrench.force.z = thrust
         cmds.append((sec(msg.header.stamp), thrust))
         pub.publish(msg)
+        if law == "far":
+            ref = PoseStamped()
+            ref.header.stamp = msg.header.stamp
+            ref.pose.position.x, ref.pose.orientation.w = 20.0, 1.0
+            ref_pub.publish(ref)
 
     node.create_timer(1.0 / RATE, tick)
     try:
@@ -262,6 +276,43 @@ def test_realtime_sim_follows_the_wall_clock(tmp_path: Path) -> None:
     assert 0 < s["commands_received"] <= len(seen["commands"])
 
 
+def test_a_stalled_realtime_sim_warns_once_per_episode_and_serves_commands_while_late(
+        tmp_path: Path) -> None:
+    """The sim is held up 1 s of wall time at t = 1 s (stall.*): it is then at least that far
+    behind, says so once per episode, and keeps taking the controller's commands."""
+    with processes(tmp_path) as procs:
+        got = start_responder(procs)
+        summary = start_sim(procs, 4.0, "mode:=realtime", "stall.at:=1.0",
+                            "stall.duration:=1.0")
+        assert procs.wait("sim", 60.0) == 0, procs.log("sim")
+        procs.interrupt("responder")
+    s = json.loads(summary.read_text())
+    log = procs.log("sim")
+    warnings = log.count("behind real time by")
+    print(f"\nstalled realtime sim: lag at most {s['lag_max_s']:.3f} s, "
+          f"{s['behind_episodes']} episode(s), {s['commands_received_behind']} of "
+          f"{s['commands_received']} commands taken while behind, x{s['real_time_factor']:.3f}")
+    assert s["status"] == "completed" and s["sim_time_s"] == 4.0
+    assert s["lag_max_s"] >= 1.0  # the stall itself: it slept that long
+    assert s["behind_episodes"] >= 1 and warnings == s["behind_episodes"]
+    assert s["commands_received_behind"] > 0  # served while late, not only when ahead
+    assert 0 < s["commands_received"] <= len(json.loads(got.read_text())["commands"])
+
+
+def test_the_sim_stops_a_vehicle_beyond_divergence_error_from_its_reference(
+        tmp_path: Path) -> None:
+    # Given a controller whose reference is 20 m from the vehicle, then the sim stops at the
+    # first tick after the reference arrives (sim.divergence_error = 10 m), exit code 3
+    with processes(tmp_path) as procs:
+        start_responder(procs, "far")
+        summary = start_sim(procs, 5.0)
+        assert procs.wait("sim", 60.0) == 3, procs.log("sim")
+    s = json.loads(summary.read_text())
+    assert s["status"] == "diverged" and s["sim_time_s"] < 1.0
+    assert "diverged: position error" in procs.log("sim")
+    assert "> sim.divergence_error = 10 m" in procs.log("sim")
+
+
 BAD_SIM_PARAMETERS = [
     ("sim.sensing:=ideal", "sim.sensing"),
     ("sim.control_rate:=0.0", "sim.control_rate"),
@@ -314,7 +365,7 @@ def test_sim_fails_loudly_when_the_controller_never_answers(tmp_path: Path) -> N
         start_sim(procs, 2.0, "startup.pose_subscribers:=0", "startup.clock_subscribers:=0",
                   "startup.first_command_timeout:=0.2", "startup.max_unanswered_ticks:=3")
         assert procs.wait("sim", 30.0) == 1
-    assert f"no command on {ifc.WRENCH.name} for the first 4 ticks" in procs.log("sim")
+    assert f"no command on {bag_name(ifc.WRENCH)} for the first 4 ticks" in procs.log("sim")
 
 
 def silent_main() -> int:
@@ -360,8 +411,9 @@ def expected_counts(duration: float, commands: int, republished: int) -> dict[st
     # resent while waiting for a late command
     instants = {round(k / 100.0, 9) for k in range(frames)}
     instants |= {round(k / RATE, 9) for k in range(ticks)} | {duration}
-    return {ifc.POSE.name: frames, ifc.GROUND_TRUTH.name: ticks, ifc.DISTURBANCE.name: ticks,
-            ifc.WRENCH.name: commands, ifc.CLOCK.name: len(instants) + republished}
+    return {bag_name(ifc.POSE): frames, bag_name(ifc.GROUND_TRUTH): ticks,
+            bag_name(ifc.DISTURBANCE): ticks, bag_name(ifc.WRENCH): commands,
+            ifc.CLOCK.name: len(instants) + republished}
 
 
 @pytest.mark.parametrize("compression", ["zstd", "lz4"])
@@ -395,6 +447,9 @@ def test_recorded_bag_is_read_back_by_rosbags_and_mcap_ros2(tmp_path: Path,
                 stamp = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
                 assert msg.publish_time == stamp
             raw[channel.topic] += 1
+    # the sim's status goes out at 2 Hz of wall time: some, not a count the run fixes
+    want[bag_name(ifc.SIM_STATUS)] = raw[bag_name(ifc.SIM_STATUS)]
+    assert want[bag_name(ifc.SIM_STATUS)] >= 1
     assert dict(raw) == want
 
     with AnyReader([bag]) as r:
@@ -529,7 +584,7 @@ def test_sigkilled_recorder_leaves_its_complete_chunks_readable(tmp_path: Path) 
     size = bag.stat().st_size
     print(f"\nSIGKILLed recorder: {size} bytes on disk, {sum(messages.values())} messages "
           f"readable ({dict(messages)}); reading stopped at the tail with {error or 'no error'}")
-    assert messages[ifc.POSE.name] > 0 and messages[ifc.GROUND_TRUTH.name] > 0
+    assert messages[bag_name(ifc.POSE)] > 0 and messages[bag_name(ifc.GROUND_TRUTH)] > 0
     assert messages[ifc.CLOCK.name] > 0
 
     # every complete chunk on disk is readable: count the messages chunk by chunk up to the
@@ -558,7 +613,7 @@ def test_sigkilled_recorder_leaves_its_complete_chunks_readable(tmp_path: Path) 
 
 if __name__ == "__main__":
     if sys.argv[1:2] == ["responder"]:
-        sys.exit(responder_main(sys.argv[2], *sys.argv[3:4]))
+        sys.exit(responder_main(sys.argv[2], *sys.argv[3:5]))
     if sys.argv[1:2] == ["silent"]:
         sys.exit(silent_main())
     sys.exit(f"usage: {sys.argv[0]} responder OUT.json | silent")

@@ -4,7 +4,7 @@
 # sim node (quadnn_sim); quadnn_vehicle holds the flight stack's constants. quadnn sim
 # --profile THIS flies it. NED inertial, FRD body, SI. Board damping
 # airframe.board.rate_damping = gnn.gains.board_damping = [j1 K_d[1], j2 K_d[0], 0] / |delta|.
-quadnn_controller:
+/**/quadnn_controller:
   ros__parameters:
     controller: nn
     control_rate: 45.0                       # Hz
@@ -130,7 +130,7 @@ quadnn_controller:
         seed: 0
         proj_margin: 0.1
         proj_eps2: 0.001
-quadnn_sim:
+/**/quadnn_sim:
   ros__parameters:
     airframe:
       mass: 0.247                            # kg
