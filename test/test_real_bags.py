@@ -26,6 +26,11 @@ MOCAP_DRIVER_TOPIC = "/vrpn_mocap/uav/pose"
 SS = "5"  # s: the golden flights last 10 s
 
 
+def bag_name(topic: ifc.Topic) -> str:
+    """A quadnn topic as a root-namespace node records it."""
+    return ifc.resolve(topic.name)
+
+
 def write_rosbag2(src: Path, dst: Path, *, storage: str = "sqlite3",
                   rename: Callable[[str], str | None] = lambda t: t) -> Path:
     """``src`` (MCAP) rewritten by rosbags as a rosbag2 folder ``dst``; ``rename(topic)`` gives
@@ -92,7 +97,7 @@ def test_rosbag2_folders_and_db3_files_give_the_golden_metrics_info_and_plot(
     for topic, n in open_bag(GOLDEN["nn"]).counts().items():
         assert any(line.split()[:1] == [topic] and line.split()[-1] == str(n)
                    for line in info.splitlines()), (topic, info)
-    assert f"poses on {ifc.POSE.name}: 1001 over 10.00 s, 100.0 Hz" in info
+    assert f"poses on {bag_name(ifc.POSE)}: 1001 over 10.00 s, 100.0 Hz" in info
 
     # and the metrics are the golden MCAP's, row for row (stamps from the headers)
     m, _ = metrics_json(capsys, bag, "--ss-start", SS)
@@ -112,17 +117,17 @@ def test_a_mocap_driver_bag_gives_what_the_poses_tell_and_says_what_needs_comman
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     # given only the golden poses, on a mocap driver's topic, in a rosbag2 folder
     bag = write_rosbag2(GOLDEN["nn"], tmp_path / "vrpn",
-                        rename=lambda t: MOCAP_DRIVER_TOPIC if t == ifc.POSE.name else None)
+                        rename=lambda t: MOCAP_DRIVER_TOPIC if t == bag_name(ifc.POSE) else None)
 
     # when the default topics are asked for, the refusal names the topic and the way out
     assert quadnn("metrics", bag) == 2
     line = error_line(capsys)
-    assert f"topic {ifc.POSE.name}: no messages" in line and ifc.WRENCH.name in line
+    assert f"topic {bag_name(ifc.POSE)}: no messages" in line and bag_name(ifc.WRENCH) in line
     assert f"{MOCAP_DRIVER_TOPIC} (--pose-topic picks one)" in line
     assert quadnn("bag", "info", bag) == 0
     info = capsys.readouterr().out
-    assert f"no poses on {ifc.POSE.name}" in info and MOCAP_DRIVER_TOPIC in info
-    assert f"no commands on {ifc.WRENCH.name}" in info
+    assert f"no poses on {bag_name(ifc.POSE)}" in info and MOCAP_DRIVER_TOPIC in info
+    assert f"no commands on {bag_name(ifc.WRENCH)}" in info
 
     # then with --pose-topic: rate, intervals, gaps, noise (the sim's 0.2 mm and 0.1 deg) and
     # the estimator's rejections; the tracking metrics are absent, and a note says why
@@ -135,7 +140,8 @@ def test_a_mocap_driver_bag_gives_what_the_poses_tell_and_says_what_needs_comman
     assert ps["noise"]["attitude_deg"] == pytest.approx([0.1] * 3, rel=0.15)
     assert ps["estimator_rejections"] == {}
     assert "ss_mean_err_m" not in m
-    assert f"no messages on {ifc.WRENCH.name}" in err and "need the controller's commands" in err
+    assert f"no messages on {bag_name(ifc.WRENCH)}" in err
+    assert "need the controller's commands" in err
     assert quadnn("bag", "info", bag, "--pose-topic", MOCAP_DRIVER_TOPIC) == 0
     assert f"poses on {MOCAP_DRIVER_TOPIC}: 1001 over 10.00 s, 100.0 Hz" in \
         capsys.readouterr().out
@@ -154,7 +160,7 @@ def test_a_gap_and_a_duplicate_in_the_poses_are_counted(tmp_path: Path) -> None:
     from quadnn_tools.flight_bag import pose_stream
 
     src = open_bag(GOLDEN["nn"])
-    poses = list(src.messages([ifc.POSE.name]))
+    poses = list(src.messages([bag_name(ifc.POSE)]))
     kept = poses[:300] + poses[320:500] + [poses[499]] + poses[500:]
     store = get_typestore(Stores.ROS2_JAZZY)
     with Writer(tmp_path / "cut", version=9) as w:
@@ -173,19 +179,22 @@ def test_a_namespaced_flight_is_read_under_its_namespace(
         golden_metrics: dict[str, Any]) -> None:
     # given the golden flight with every topic under /uav1 (a vehicle started in a namespace)
     bag = write_rosbag2(GOLDEN["nn"], tmp_path / "uav1",
-                        rename=lambda t: f"/uav1{t}" if t != ifc.CLOCK.name else t)
-    # when read without the namespace, the refusal names it
-    assert quadnn("metrics", bag) == 2
+                        rename=lambda t: f"/uav1{t}" if t != bag_name(ifc.CLOCK) else t)
+    # when read without options, the one namespace that has the topics is found; with
+    # --namespace it is named
+    for args in ((), ("--namespace", "uav1")):
+        m, _ = metrics_json(capsys, bag, *args, "--ss-start", SS)
+        for key in TRACKING:
+            assert m[key] == golden_metrics[key], (args, key)
+    # a namespace that does not have them is refused naming the one that does
+    assert quadnn("metrics", bag, "--namespace", "uav2") == 2
     line = error_line(capsys)
-    assert f"topic {ifc.POSE.name}: no messages" in line and "or --namespace uav1)" in line
-    m, _ = metrics_json(capsys, bag, "--namespace", "uav1", "--ss-start", SS)
-    for key in TRACKING:
-        assert m[key] == golden_metrics[key], key
+    assert "/uav2/mocap/pose: no messages" in line and "or --namespace uav1)" in line
     # explicit topics: absolute as given, relative under the namespace
-    m2, _ = metrics_json(capsys, bag, "--namespace", "/uav1", "--pose-topic", "mocap/pose",
-                         "--wrench-topic", f"/uav1{ifc.WRENCH.name}", "--ss-start", SS)
+    m2, _ = metrics_json(capsys, bag, "--namespace", "/uav1", "--pose-topic", ifc.POSE.name,
+                         "--wrench-topic", f"/uav1{bag_name(ifc.WRENCH)}", "--ss-start", SS)
     assert m2["ss_mean_err_m"] == golden_metrics["ss_mean_err_m"]
-    assert m2["pose_stream"]["topic"] == f"/uav1{ifc.POSE.name}"
+    assert m2["pose_stream"]["topic"] == f"/uav1{bag_name(ifc.POSE)}"
 
     # and replay --check recomputes every command of it (no MCAP metadata in a rosbag2
     # folder: the parameters come from the golden bag's params file)

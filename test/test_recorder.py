@@ -94,7 +94,7 @@ def test_sigkilled_recorder_holds_the_flight_up_to_a_flush_period_before_the_kil
     files = LoopFiles(tmp_path)
     write_params_files(run, files, controller="nn", seed=0)
     rec = yaml.safe_load(files.recorder_yaml.read_text())
-    rec[ifc.RECORDER_NODE]["ros__parameters"].update(use_sim_time=False,
+    rec[ifc.params_key(ifc.RECORDER_NODE)]["ros__parameters"].update(use_sim_time=False,
                                                      flush_period=FLUSH_PERIOD)
     files.recorder_yaml.write_text(yaml.safe_dump(rec))
     domain = random_domain()
@@ -131,7 +131,7 @@ def test_sigkilled_recorder_holds_the_flight_up_to_a_flush_period_before_the_kil
         rclpy.try_shutdown(context=ctx)
 
     msgs = read_until_damage(files.bag)
-    truth = [pub for topic, _log, pub in msgs if topic == ifc.GROUND_TRUTH.name]
+    truth = [pub for topic, _log, pub in msgs if topic == ifc.resolve(ifc.GROUND_TRUTH.name)]
     assert truth, f"no ground truth on disk ({len(msgs)} messages)"
     newest_truth = max(truth)
     taken = sorted(log for _t, log, _p in msgs)

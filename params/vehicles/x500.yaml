@@ -15,6 +15,7 @@
     controller: nn
     control_rate: 45.0                       # Hz
     mocap_is_ned: false
+    frame_id: world                   # poses in another frame are rejected (frame_id); '' = any
     max_stamp_offset: 0.5                    # s
     trigger: timer
     pose_wait: 0.015                         # s
