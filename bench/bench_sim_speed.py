@@ -8,6 +8,10 @@ a fresh interpreter with that tree first on ``sys.path``; the wall time of the f
 (imports excluded) and its process CPU time are printed per run, then the medians and the
 ratios new / old. On a loaded machine the CPU-time ratio is the steadier of the two. Both trees use
 this venv's packages. The machine may be loaded: the alternation shares the load between them.
+
+``--instructions`` counts instead, under valgrind's callgrind (about 70x slower, independent of
+the load): each tree flies ``--short`` and ``--duration`` s once, and the difference of the two
+counts is the flight's own instructions (imports cancel); printed with the ratio new / old.
 """
 
 from __future__ import annotations
@@ -50,6 +54,20 @@ def run_once(tree: Path, args: argparse.Namespace) -> dict[str, float]:
     return result
 
 
+def instructions(tree: Path, args: argparse.Namespace, duration: float) -> int:
+    """Instructions callgrind counts for one flight of ``duration`` s in ``tree``."""
+    env = {**os.environ, "PYTHONPATH": str(tree), "OPENBLAS_NUM_THREADS": "1"}
+    with tempfile.TemporaryDirectory() as tmp:
+        out = subprocess.run(
+            ["valgrind", "--tool=callgrind", "--trace-children=yes",
+             f"--callgrind-out-file={tmp}/cg.%p", sys.executable, "-c", SNIPPET, str(tree),
+             args.scenario, args.controller, str(args.seed), str(duration)],
+            cwd=tree, env=env, capture_output=True, text=True, check=True)
+    counts = [int(line.split("Collected :")[1]) for line in out.stderr.splitlines()
+              if "Collected :" in line]
+    return counts[-1]
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--old", required=True, help="git revision to compare against")
@@ -58,12 +76,26 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--duration", type=float, default=60.0)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--instructions", action="store_true",
+                    help="count instructions under callgrind instead of timing")
+    ap.add_argument("--short", type=float, default=0.5,
+                    help="with --instructions: the shorter flight, s")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         old_tree = Path(tmp) / "old"
         subprocess.run(["git", "worktree", "add", "--detach", "-q", str(old_tree), args.old],
                        cwd=ROOT, check=True)
         try:
+            if args.instructions:
+                n = {}
+                for name, tree in (("old", old_tree), ("new", ROOT)):
+                    n[name] = instructions(tree, args, args.duration) - instructions(
+                        tree, args, args.short)
+                    print(f"{name}: {n[name] / 1e6:.1f} M instructions for "
+                          f"{args.duration - args.short:g} s of flight", flush=True)
+                print(f"{args.scenario} {args.controller}: instructions new/old = "
+                      f"{n['new'] / n['old']:.3f}")
+                return 0
             walls: dict[str, list[float]] = {"old": [], "new": []}
             cpus: dict[str, list[float]] = {"old": [], "new": []}
             for k in range(args.repeats):
