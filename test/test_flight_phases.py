@@ -262,3 +262,13 @@ def test_a_mission_file_with_an_unknown_action_is_refused_naming_the_step(tmp_pa
     bad.write_text("steps:\n  - {do: arm}\n  - {do: fly, height: 2}\n")
     with pytest.raises(ConfigError, match=r"steps\[1\]\.do.*unknown action 'fly'"):
         load_mission(bad)
+
+
+def test_a_vehicle_that_lifts_off_only_after_the_take_off_segment_still_adapts() -> None:
+    cm = Commander(PhaseParams(), HOVER_T)
+    cm.arm(0.0, _vehicle([0.0, 0.0, 0.0]), True)
+    cm.takeoff(0.0, 1.0)
+    cm.update(10.0, _vehicle([0.0, 0.0, 0.0]))  # segment over, still on the floor
+    assert cm.phase is Phase.HOVER and not cm.airborne
+    cm.update(10.1, _vehicle([0.0, 0.0, -0.2]))
+    assert cm.airborne

@@ -272,7 +272,9 @@ class Commander:
         p = self.params
         if state is not None and math.isfinite(self.floor_z):
             height = self.floor_z - float(state.p[2])
-            if self.phase is Phase.TAKEOFF and not self.airborne and height > p.liftoff_height:
+            # lift-off, also when it comes only after the take-off segment (a heavy vehicle)
+            if (self.phase in (Phase.TAKEOFF, Phase.HOVER, Phase.TRACK) and not self.airborne
+                    and height > p.liftoff_height):
                 self.airborne = True
             if self.phase is Phase.LAND and self._ramp is None:
                 below = self._last is not None and (
