@@ -292,7 +292,9 @@ def test_a_stalled_realtime_sim_warns_once_per_episode_and_serves_commands_while
     print(f"\nstalled realtime sim: lag at most {s['lag_max_s']:.3f} s, "
           f"{s['behind_episodes']} episode(s), {s['commands_received_behind']} of "
           f"{s['commands_received']} commands taken while behind, x{s['real_time_factor']:.3f}")
-    assert s["status"] == "completed" and s["sim_time_s"] == 4.0
+    # the sim time is a sum of event steps whose sizes depend on when the wall clock woke it:
+    # 4 s to rounding (3.9999999999999996 seen), not bit-exact
+    assert s["status"] == "completed" and s["sim_time_s"] == pytest.approx(4.0, abs=1e-9)
     assert s["lag_max_s"] >= 1.0  # the stall itself: it slept that long
     assert s["behind_episodes"] >= 1 and warnings == s["behind_episodes"]
     assert s["commands_received_behind"] > 0  # served while late, not only when ahead
