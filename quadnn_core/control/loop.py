@@ -299,20 +299,29 @@ class ControlLoop:
             cmd = self._law_command(t, dt, state, ref, t if direct is not None
                                     else self.estimator.state.stamp)
             diag = self.controller.diagnostics()
-            d = diag.d_hat
-            if math.isfinite(d[0]) and math.isfinite(d[1]) and math.isfinite(d[2]):
-                d_hat = d
-            else:
-                self.n_nonfinite_disturbance += 1
+            d_hat = self._finite_d_hat(diag)
         else:  # HOLD or DISARMED: the law is not stepped (adaptation frozen)
             self.controller.discard_pending()
             if self.t0 is not None:
                 ref = self.trajectory.sample(t - self.t0)
             cmd = self._failsafe_command(t)
+        return self._emit(TickOutput(t, cmd, ref, d_hat, mode, dt, diag,
+                                     self.failsafe.board_damping))
+
+    def _emit(self, out: TickOutput) -> TickOutput:
+        """Count a command that leaves the loop."""
         self.publishing = True
         self.n_commands += 1
-        self.last_command_t = t
-        return TickOutput(t, cmd, ref, d_hat, mode, dt, diag, self.failsafe.board_damping)
+        self.last_command_t = out.t
+        return out
+
+    def _finite_d_hat(self, diag: Diagnostics) -> FloatArray | None:
+        """The law's disturbance estimate if finite (else counted and None)."""
+        d = diag.d_hat
+        if math.isfinite(d[0]) and math.isfinite(d[1]) and math.isfinite(d[2]):
+            return d
+        self.n_nonfinite_disturbance += 1
+        return None
 
     def _commanded_tick(self, t: float, dt: float | None, mode: Mode,
                         state: VehicleState | None) -> TickOutput | None:
@@ -344,16 +353,12 @@ class ControlLoop:
             cmd = cm.shape(t, self._law_command(t, dt, state, ref, stamp,
                                                 airborne=cm.airborne))
             diag = self.controller.diagnostics()
-            d = diag.d_hat
-            if math.isfinite(d[0]) and math.isfinite(d[1]) and math.isfinite(d[2]):
-                d_hat = d
+            d_hat = self._finite_d_hat(diag)
         else:
             self.controller.discard_pending()
             cmd = self._failsafe_command(t)
-        self.publishing = True
-        self.n_commands += 1
-        return TickOutput(t, cmd, ref, d_hat, mode, dt, diag, self.failsafe.board_damping,
-                          cm.phase)
+        return self._emit(TickOutput(t, cmd, ref, d_hat, mode, dt, diag,
+                                     self.failsafe.board_damping, cm.phase))
 
     def request(self, t: float, action: str, **args: object) -> Reply:
         """An operator's command at node-clock time ``t`` (s): ``arm``, ``takeoff`` (height
@@ -362,7 +367,7 @@ class ControlLoop:
         cm = self.commander
         if cm is None:
             return Reply(False, f"{action} refused: this controller flies a fixed trajectory "
-                                "(flight.commanded is false)")
+                                "(it was built without flight phases)")
         state = self._direct if self._direct is not None else self.estimator.estimate()
         if action == "arm":
             if self.failsafe.mode is not Mode.NOMINAL:

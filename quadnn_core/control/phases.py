@@ -292,7 +292,7 @@ class Commander:
                         t, Phase.LAND, Phase.LAND,
                         f"touchdown at height {height:.3f} m: spooling down"))
         if self.phase in (Phase.TAKEOFF, Phase.TRACK) and t >= self._done_at:
-            if self.phase is Phase.TRACK and not isinstance(self._piece(t), Segment):
+            if self.phase is Phase.TRACK and not isinstance(self.ref.piece_at(t)[1], Segment):
                 # a trajectory's time is up: brake to a hover from where the reference is
                 here = self._state(t)
                 seg = plan(here, stop_state(here, p.max_speed, p.max_acc), p.max_speed,
@@ -362,13 +362,6 @@ class Commander:
     def _go(self, t: float, new: Phase, reason: str) -> None:
         self.transitions.append(PhaseTransition(t, self.phase, new, reason))
         self.phase = new
-
-    def _piece(self, t: float) -> object:
-        cur: object = None
-        for t0, pc in self.ref.pieces:
-            if t >= t0:
-                cur = pc
-        return cur
 
     def _state(self, t: float) -> State:
         return State.of(self.ref.sample(t))

@@ -171,13 +171,18 @@ class Piecewise:
     def add(self, t: float, piece: Segment | Shifted) -> None:
         self.pieces = [(t0, pc) for t0, pc in self.pieces if t0 < t] + [(t, piece)]
 
-    def sample(self, t: float) -> ReferenceSample:
+    def piece_at(self, t: float) -> tuple[float, Segment | Shifted]:
+        """The piece flown at ``t`` and its start (the first one before it starts)."""
         if not self.pieces:
             raise ValueError("empty reference: nothing planned")
         t0, pc = self.pieces[0]
         for t_i, p_i in self.pieces[1:]:
             if t >= t_i:
                 t0, pc = t_i, p_i
+        return t0, pc
+
+    def sample(self, t: float) -> ReferenceSample:
+        t0, pc = self.piece_at(t)
         return pc.sample(t - t0)
 
 
