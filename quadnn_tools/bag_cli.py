@@ -33,7 +33,7 @@ from typing import Any
 from msg_bridge.interfaces import CLOCK, POSE, WRENCH
 
 
-def _topics(args: argparse.Namespace) -> Any:
+def topics_of(args: argparse.Namespace) -> Any:
     """The options' topics; None without any (the bag's own: root or its one namespace)."""
     from quadnn_tools.topics import FlightTopics
 
@@ -53,7 +53,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     if args.check:
         named = {k: v for k, v in (("pose", args.pose_topic), ("wrench", args.wrench_topic))
                  if v is not None}
-        _topics(args)  # the names are checked
+        topics_of(args)  # the names are checked
         report = check_bag(args.bag, overrides=parse_overrides(args.set),
                            params_file=args.params, atol=args.atol, rtol=args.rtol,
                            namespace=args.namespace, topics_override=named)
@@ -94,7 +94,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
     from quadnn_tools.topics import FlightTopics
 
     bag = open_bag(args.bag)
-    tp = _topics(args) or FlightTopics.found(bag)
+    tp = topics_of(args) or FlightTopics.found(bag)
     counts = bag.counts()
     if not counts.get(tp.wrench):
         require_poses(bag, tp)
@@ -123,7 +123,7 @@ def cmd_plot(args: argparse.Namespace) -> int:
 def cmd_metrics(args: argparse.Namespace) -> int:
     from quadnn_tools.flight_bag import bag_metrics
 
-    m = bag_metrics(args.bag, ss_start=args.ss_start, topics=_topics(args))
+    m = bag_metrics(args.bag, ss_start=args.ss_start, topics=topics_of(args))
     text = json.dumps(m, indent=2)
     if args.json:
         Path(args.json).write_text(text + "\n")
@@ -137,7 +137,7 @@ def cmd_bag(args: argparse.Namespace) -> int:
     from quadnn_tools.flight_bag import describe
 
     if args.action == "info":
-        print(describe(open_bag(args.bag, tolerant=True), _topics(args)))
+        print(describe(open_bag(args.bag, tolerant=True), topics_of(args)))
         return 0
     if args.action == "params":
         from quadnn_tools.replay import params_yaml
@@ -161,7 +161,7 @@ SS_HELP = ("start of the steady-state window (s; default: the run description's 
            "else 30): the ss_* metrics average t >= this")
 
 
-def _add_topic_options(p: argparse.ArgumentParser) -> None:
+def add_topic_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--namespace", default="", metavar="NS",
                    help="read every default topic under this namespace (e.g. uav1: "
                         f"/uav1{POSE.name})")
@@ -189,7 +189,7 @@ def add_bag_parsers(sub: Any) -> None:
                         "instead of the bag")
     r.add_argument("--atol", type=float, default=1e-9, help="--check: N or N m")
     r.add_argument("--rtol", type=float, default=1e-9, help="--check: relative")
-    _add_topic_options(r)
+    add_topic_options(r)
     r.add_argument("--rate", type=float, default=1.0, help="playback speed factor")
     r.add_argument("--topics", nargs="+", default=None, help="play only these topics")
     r.add_argument("--clock", action="store_true",
@@ -202,13 +202,13 @@ def add_bag_parsers(sub: Any) -> None:
     p.add_argument("bag", type=Path, help=BAG_HELP)
     p.add_argument("--out", type=Path, required=True, help="PNG to write")
     p.add_argument("--ss-start", type=float, default=None, metavar="S", help=SS_HELP)
-    _add_topic_options(p)
+    add_topic_options(p)
     p.set_defaults(func=cmd_plot)
     m = sub.add_parser("metrics", help="the metrics JSON (as quadnn sim --json) of a bag")
     m.add_argument("bag", type=Path, help=BAG_HELP)
     m.add_argument("--json", help="also write it here")
     m.add_argument("--ss-start", type=float, default=None, metavar="S", help=SS_HELP)
-    _add_topic_options(m)
+    add_topic_options(m)
     m.set_defaults(func=cmd_metrics)
     b = sub.add_parser("bag", help="inspect or recover a bag, or export its controller "
                                    "parameters")
@@ -216,7 +216,7 @@ def add_bag_parsers(sub: Any) -> None:
     i = acts.add_parser("info", help="storage, topics with types and counts, metadata, damage "
                                      "and what the poses tell (rate, gaps, noise, rejections)")
     i.add_argument("bag", type=Path, help=BAG_HELP)
-    _add_topic_options(i)
+    add_topic_options(i)
     rc = acts.add_parser("recover", help="rewrite the intact part of a damaged MCAP bag (a "
                                          "recorder killed mid-flight) as a complete one")
     rc.add_argument("bag", type=Path, help="the damaged MCAP file")

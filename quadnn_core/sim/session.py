@@ -55,6 +55,8 @@ class VehicleSession:
         self._bursts = [[f.t0, f.count, f.value] for f in self.faults.outlier_bursts()]
         self.state = initial_state
         self.t = float(initial_state.t)
+        if any(t <= self.t + TIME_TOL for t in self.faults.airframe_change_times()):
+            self._rebuild_airframe()  # a mass or rotor fault in force from the start
         self.wind_rng, self.sensor_rng = rng.spawn(2)
         self.mocap = mocap
         p = airframe.params
