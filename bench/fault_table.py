@@ -1,6 +1,8 @@
 """The README's fault table (issue 7): clelia_mass at 45 Hz under injected faults.
 
-Run: ``.venv/bin/python bench/fault_table.py [--seed 0]``. For each fault prints the
+Run: ``.venv/bin/python bench/fault_table.py [--seed 0] [--estimator kalman]``. With
+``--estimator kalman`` the model-based filter estimates (``stamp_jitter`` set to the case's
+jitter fault: the mocap's own number, as a user would set it). For each fault prints the
 steady-state mean error and max error (t >= 30 s), the max error after the fault starts (for
 faults with a start time; frame drops run from t = 0, so their steady-state max is the number),
 when the failsafe engaged and the estimator's rejection counts.
@@ -28,9 +30,14 @@ CASES: list[tuple[str, list[str], str]] = [
 ]
 
 
-def one(case: tuple[str, list[str], str, int]) -> dict[str, Any]:
-    name, faults, ctrl, seed = case
-    log, run = run_scenario("clelia_mass", ctrl, seed, faults=faults)
+def one(case: tuple[str, list[str], str, int, str]) -> dict[str, Any]:
+    name, faults, ctrl, seed, estimator = case
+    est: dict[str, Any] = {"kind": estimator}
+    if estimator == "kalman":
+        est["stamp_jitter"] = float(sum(float(f.split(":")[1]) for f in faults
+                                        if f.startswith("jitter:")))
+    log, run = run_scenario("clelia_mass", ctrl, seed, faults=faults,
+                            sim_overrides={"estimator": est})
     m = metrics_of(log, run.scenario.metrics)
     m["case"] = name
     return m
@@ -39,8 +46,9 @@ def one(case: tuple[str, list[str], str, int]) -> dict[str, Any]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--estimator", choices=("differences", "kalman"), default="differences")
     args = ap.parse_args()
-    jobs = [(n, f, c, args.seed) for n, f, c in CASES]
+    jobs = [(n, f, c, args.seed, args.estimator) for n, f, c in CASES]
     with ProcessPoolExecutor(2) as ex:
         res = list(ex.map(one, jobs))
     print("| fault | ss mean err (cm) | max err t >= 30 s (cm) | max err after fault (cm) | "

@@ -67,3 +67,12 @@
         max_rate: 35.0                # rad/s, outlier gate
         max_quat_norm_error: 0.01
         velocity_filter: 1.0          # 1 = raw first difference (the paper)
+        kind: differences                # differences (the paper) | kalman (quadnn_core/kalman.py)
+        latency: 0.0                     # s: kalman, capture = stamp - latency
+        position_noise: 0.0002           # m: kalman, the mocap's noise (std per axis)
+        attitude_noise: 0.1              # deg: kalman
+        stamp_jitter: 0.0                # s: kalman, std of the stamps' error
+        accel_noise: 0.1                 # m/s^2/sqrt(Hz): kalman, unmodelled acceleration
+        disturbance_noise: 2.0           # m/s^3/sqrt(Hz): kalman, disturbance random walk
+        angular_accel_noise: 5.0         # rad/s^2/sqrt(Hz): kalman
+        angular_disturbance_noise: 50.0  # rad/s^3/sqrt(Hz): kalman

@@ -37,6 +37,10 @@ class ConfigError(ValueError):
         where = f"{source}: " if source else ""
         super().__init__(f"{where}parameter '{key}': {message}")
 
+    def __reduce__(self) -> tuple[type[ConfigError], tuple[str, str, str]]:
+        """Picklable with its three fields (a worker process's error reaches its parent)."""
+        return (ConfigError, (self.source, self.key, self.message))
+
 
 @dataclass(frozen=True)
 class ParamSpec:

@@ -104,6 +104,46 @@ class EstimatorParams:
             "1 = raw first difference (the paper). 0 would hold the estimate at zero forever.",
     )
 
+    kind: str = param(
+        "differences", choices=("differences", "kalman"), read_only=True,
+        doc="'differences': the paper's finite differences (below); 'kalman': the model-based "
+            "filter of quadnn_core.kalman, driven by the commands sent.",
+    )
+    latency: float = param(
+        0.0, unit="s", lo=0.0, hi=1.0,
+        doc="kalman: a pose stamped s was captured at s - latency (0: stamps are capture "
+            "times); the estimate is predicted from the capture to the tick.",
+    )
+    position_noise: float = param(
+        2e-4, unit="m", lo=0.0, lo_open=True,
+        doc="kalman: mocap position noise, std per axis (the mocap model's position_noise).",
+    )
+    attitude_noise: float = param(
+        0.1, unit="deg", lo=0.0, lo_open=True,
+        doc="kalman: mocap attitude noise, std per axis (the mocap model's attitude_noise).",
+    )
+    stamp_jitter: float = param(
+        0.0, unit="s", lo=0.0,
+        doc="kalman: std of the pose stamps' error (the mocap model's jitter); a stamp off by "
+            "dt puts the pose v dt off, so it adds (jitter |v|)^2 / 3 per axis to the noise.",
+    )
+    accel_noise: float = param(
+        0.1, unit="m/s^2/sqrt(Hz)", lo=0.0, lo_open=True,
+        doc="kalman: white acceleration the model misses (gusts, rotor transients).",
+    )
+    disturbance_noise: float = param(
+        2.0, unit="m/s^3/sqrt(Hz)", lo=0.0, lo_open=True,
+        doc="kalman: random walk of the lumped acceleration disturbance (wind, mass error).",
+    )
+    angular_accel_noise: float = param(
+        5.0, unit="rad/s^2/sqrt(Hz)", lo=0.0, lo_open=True,
+        doc="kalman: white angular acceleration the model misses.",
+    )
+    angular_disturbance_noise: float = param(
+        50.0, unit="rad/s^3/sqrt(Hz)", lo=0.0, lo_open=True,
+        doc="kalman: random walk of the angular acceleration disturbance.",
+    )
+
     def __post_init__(self) -> None:
         if self.min_dt >= self.max_dt:
             raise ConfigError(
@@ -367,8 +407,9 @@ class PoseEstimator:
         """Samples per reason code since construction or :meth:`reset` (a copy)."""
         return dict(self._state.counts)
 
-    def estimate(self) -> VehicleState | None:
-        """Estimate from the latest accepted sample, ``None`` if there is none."""
+    def estimate(self, t: float | None = None) -> VehicleState | None:
+        """Estimate from the latest accepted sample, ``None`` if there is none (``t``, the
+        time it is asked for, is not used: the differences are not predicted)."""
         return self._state.vehicle_state()
 
     def snapshot(self) -> EstimatorState:

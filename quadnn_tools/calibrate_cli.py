@@ -48,7 +48,7 @@ def calibrate_bag(bag: Path, profile: Path, topics: Any = None,
     log, _counts = read_flight(bag, topics)
     return calibrate_thrust(log.t, log.v, log.T, mass=cfg.model.mass,
                             gravity=cfg.model.gravity, criteria=criteria or HoverCriteria(),
-                            source=str(bag))
+                            height=-log.p[:, 2], source=str(bag))
 
 
 def _scale_at(block: dict[str, Any], path: tuple[str, ...], scale: float) -> bool:
@@ -95,7 +95,8 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     from quadnn_tools.bag_cli import topics_of
 
     profile = Path(args.profile)
-    criteria = HoverCriteria(max_speed=args.max_speed, min_duration=args.min_duration)
+    criteria = HoverCriteria(max_speed=args.max_speed, min_duration=args.min_duration,
+                             min_height=args.min_height)
     cal = calibrate_bag(Path(args.bag), profile, topics_of(args), criteria)
     print(report(cal, profile))
     if args.out:
@@ -123,5 +124,7 @@ def add_calibrate_parser(sub: Any) -> None:
                    metavar="M_S", help="hover: largest speed, m/s")
     c.add_argument("--min-duration", type=float, default=HoverCriteria.min_duration,
                    metavar="S", help="hover: shortest window, s")
+    c.add_argument("--min-height", type=float, default=HoverCriteria.min_height,
+                   metavar="M", help="hover: lowest height above the floor, m (ground effect)")
     add_topic_options(c)
     c.set_defaults(func=cmd_calibrate)

@@ -76,13 +76,14 @@ def run_scenario(scenario: str | Scenario, controller: str, seed: int, *,
                  duration: float | None = None, controller_file: Path | None = None,
                  sim_file: Path | None = None, faults: list[str] | None = None,
                  mission: Path | None = None, ss_start: float | None = None,
-                 progress: Any = None) -> tuple[SimLog, RunConfig]:
+                 progress: Any = None,
+                 sim_overrides: dict[str, Any] | None = None) -> tuple[SimLog, RunConfig]:
     """Resolve a scenario from the params files and fly it once (with ``mission``: from the
     floor below the scenario's initial position, as the mission file commands; ``ss_start``
     overrides the scenario's steady-state window; ``progress(t, duration)`` is called as the
-    run goes)."""
+    run goes; ``sim_overrides``: ``sim.*`` values over the files')."""
     sc = load_scenario(scenario) if isinstance(scenario, str) else scenario
-    overrides: dict[str, Any] = {}
+    overrides: dict[str, Any] = dict(sim_overrides or {})
     if duration is not None:
         overrides["duration"] = float(duration)
     steps, phases = load_mission(mission) if mission is not None else (None, None)

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
+from msg_bridge.interfaces import CONTROLLER_NODE, VEHICLE_BLOCK
 from quadnn_core.airframe import Airframe
 from quadnn_core.config import ConfigError
 from quadnn_core.faults import FaultSchedule
@@ -51,12 +52,16 @@ def test_windows_need_low_speed_enough_thrust_and_duration() -> None:
     spans = hover_windows(t, v, T, 14.7, crit)
     got = [(t[lo], t[hi - 1]) for lo, hi in spans]
     assert np.allclose(got, [(1.25, 2.75), (4.25, 9.25)], atol=0.011)  # one row of 10 ms
+    low = np.where(t < 6.0, 1.0, 0.3)  # m: the last part in ground effect
+    spans = hover_windows(t, v, T, 14.7, crit, height=low)
+    got = [(t[lo], t[hi - 1]) for lo, hi in spans]
+    assert np.allclose(got, [(1.25, 2.75), (4.25, 5.74)], atol=0.011)
 
 
 def test_a_flight_without_a_hover_is_refused_naming_the_criteria() -> None:
     t = np.arange(0.0, 5.0, 0.01)
     v = np.tile([1.0, 0.0, 0.0], (t.size, 1))
-    with pytest.raises(ConfigError, match=r"no hover window.*speed <= 0.1 m/s"):
+    with pytest.raises(ConfigError, match=r"no hover window.*speed <= 0.1 m/s.*height >= 0.5"):
         calibrate_thrust(t, v, np.full(t.size, 14.7), mass=1.5, gravity=G, source="f.mcap")
 
 
@@ -82,12 +87,12 @@ def test_thrust_15_percent_below_the_profile_is_recovered_within_3_percent(
     text = capsys.readouterr().out
     scale = float(text.split("thrust per commanded newton: ")[1].split()[0])
     assert scale == pytest.approx(0.85, rel=0.03)
-    old = read_yaml(X500)["quadnn_vehicle"]["ros__parameters"]["px4"]["ct"]
-    new = read_yaml(out)["quadnn_vehicle"]["ros__parameters"]["px4"]["ct"]
+    old = read_yaml(X500)[VEHICLE_BLOCK]["ros__parameters"]["px4"]["ct"]
+    new = read_yaml(out)[VEHICLE_BLOCK]["ros__parameters"]["px4"]["ct"]
     assert np.allclose(np.array(new) / np.array(old), scale, rtol=1e-3)  # scale printed to 4 d.p.
     # the corrected file is still a complete profile the controller accepts
-    assert load_params_file(out, "quadnn_controller")["limits"]["thrust_max"] == pytest.approx(
-        scale * load_params_file(X500, "quadnn_controller")["limits"]["thrust_max"], rel=1e-3)
+    assert load_params_file(out, CONTROLLER_NODE)["limits"]["thrust_max"] == pytest.approx(
+        scale * load_params_file(X500, CONTROLLER_NODE)["limits"]["thrust_max"], rel=1e-3)
 
 
 def test_the_corrected_profile_scales_the_thrust_constants_and_nothing_else() -> None:

@@ -82,3 +82,14 @@ def test_unknown_scenario_lists_the_known_ones(capsys: pytest.CaptureFixture[str
     assert main(["sim", "--scenario", "moon_landing"]) == 2
     err = capsys.readouterr().err
     assert "unknown scenario 'moon_landing'" in err and "clelia_wind" in err
+
+
+def test_a_config_error_survives_pickling_with_its_fields() -> None:
+    # a worker process's error (compare, sweep, the benches' pools) reaches the parent whole
+    import pickle
+
+    from quadnn_core.config import ConfigError
+
+    err = pickle.loads(pickle.dumps(ConfigError("f.yaml", "gains.K_p", "expected 3 numbers")))
+    assert (err.source, err.key, err.message) == ("f.yaml", "gains.K_p", "expected 3 numbers")
+    assert str(err) == "f.yaml: parameter 'gains.K_p': expected 3 numbers"

@@ -64,6 +64,15 @@
       max_rate: 35.0                         # rad/s
       max_quat_norm_error: 0.01
       velocity_filter: 1.0
+      kind: differences                  # differences (the paper) | kalman (quadnn_core/kalman.py)
+      latency: 0.0                       # s: kalman, capture = stamp - latency
+      position_noise: 0.0002             # m: kalman, the mocap's noise (std per axis)
+      attitude_noise: 0.1                # deg: kalman
+      stamp_jitter: 0.0                  # s: kalman, std of the stamps' error
+      accel_noise: 0.1                   # m/s^2/sqrt(Hz): kalman, unmodelled acceleration
+      disturbance_noise: 2.0             # m/s^3/sqrt(Hz): kalman, disturbance random walk
+      angular_accel_noise: 5.0           # rad/s^2/sqrt(Hz): kalman
+      angular_disturbance_noise: 50.0    # rad/s^3/sqrt(Hz): kalman
     model:
       mass: 2.0                              # kg
       inertia: [0.02166666666666667, 0.02166666666666667, 0.04000000000000001] # kg m^2
@@ -204,6 +213,15 @@
         max_rate: 35.0                       # rad/s
         max_quat_norm_error: 0.01
         velocity_filter: 1.0
+        kind: differences                # differences (the paper) | kalman (quadnn_core/kalman.py)
+        latency: 0.0                     # s: kalman, capture = stamp - latency
+        position_noise: 0.0002           # m: kalman, the mocap's noise (std per axis)
+        attitude_noise: 0.1              # deg: kalman
+        stamp_jitter: 0.0                # s: kalman, std of the stamps' error
+        accel_noise: 0.1                 # m/s^2/sqrt(Hz): kalman, unmodelled acceleration
+        disturbance_noise: 2.0           # m/s^3/sqrt(Hz): kalman, disturbance random walk
+        angular_accel_noise: 5.0         # rad/s^2/sqrt(Hz): kalman
+        angular_disturbance_noise: 50.0  # rad/s^3/sqrt(Hz): kalman
       limits:
         thrust_max: 34.19432                 # N
         torque_max: [2.9749058399999995, 2.9749058399999995, 0.27355456] # N m

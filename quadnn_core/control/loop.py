@@ -44,6 +44,7 @@ from quadnn_core.controllers.registry import make_controller
 from quadnn_core.estimation import REASONS, RESET_REASONS, EstimatorState, PoseEstimator
 from quadnn_core.failsafe import Failsafe, Mode, Transition
 from quadnn_core.guards import GuardedCommand, guard_command, guarded_step, hold_substitute
+from quadnn_core.kalman import KalmanEstimator, KalmanModel
 from quadnn_core.trajectories import Trajectory
 from quadnn_core.types import Command, ReferenceSample, VehicleState
 
@@ -150,9 +151,9 @@ class ControlLoop:
         self.params = params
         self.trajectory = trajectory
         self.controller = controller
-        self.estimator = PoseEstimator(params.estimator)
         # HOLD dead-reckons the attitude with the model the law believes
         self.failsafe = Failsafe.for_controller(params.failsafe, controller)
+        self.estimator = self._new_estimator()
         self._direct: VehicleState | None = None  # ideal sensing: the newest true state
         self.events: list[Event] = []
         self.t0: float | None = reference_origin  # the reference runs at now - t0
@@ -281,7 +282,7 @@ class ControlLoop:
         mode = fs.update(t, self.stale_ref, fresh)
         self._take_transitions()
         direct = self._direct
-        state = direct if direct is not None else self.estimator.estimate()
+        state = direct if direct is not None else self.estimator.estimate(t)
         if self.commander is not None:
             return self._commanded_tick(t, dt, mode, state)
         ref: ReferenceSample | None = None
@@ -309,7 +310,10 @@ class ControlLoop:
                                      self.failsafe.board_damping))
 
     def _emit(self, out: TickOutput) -> TickOutput:
-        """Count a command that leaves the loop."""
+        """Count a command that leaves the loop (and tell a model-based estimator)."""
+        est = self.estimator
+        if type(est) is KalmanEstimator:
+            est.observe_command(out.t, out.command)
         self.publishing = True
         self.n_commands += 1
         self.last_command_t = out.t
@@ -368,7 +372,7 @@ class ControlLoop:
         if cm is None:
             return Reply(False, f"{action} refused: this controller flies a fixed trajectory "
                                 "(it was built without flight phases)")
-        state = self._direct if self._direct is not None else self.estimator.estimate()
+        state = self._direct if self._direct is not None else self.estimator.estimate(t)
         if action == "arm":
             if self.failsafe.mode is not Mode.NOMINAL:
                 reply = Reply(False, f"arm refused: failsafe {self.failsafe.mode.value}"
@@ -537,9 +541,17 @@ class ControlLoop:
         self.events.append(Event("info", f"controller {ctrl.name} rebuilt; adaptive state "
                                          f"{'kept' if kept else 'reset'}"))
 
+    def _new_estimator(self) -> PoseEstimator | KalmanEstimator:
+        """The estimator ``estimator.kind`` names; the filter gets the law's model and board."""
+        p = self.params.estimator
+        if p.kind != "kalman":
+            return PoseEstimator(p)
+        m, fs = self.controller.model, self.failsafe
+        return KalmanEstimator(p, KalmanModel(m.mass, m.gravity, fs.inertia, fs.board_damping))
+
     def _rebuild_estimator(self, *, keep: bool) -> None:
         old = self.estimator.state
-        est = PoseEstimator(self.params.estimator)
+        est = self._new_estimator()
         if keep:
             est.restore(old)
         else:  # the mocap frame changed: old poses mean something else now

@@ -31,6 +31,7 @@ class HoverCriteria:
     min_duration: float = 1.0  # s, shortest window kept
     min_thrust: float = 0.5  # fraction of m g the command must reach (airborne, not spooling)
     trim: float = 0.25  # s dropped at each end (the hover's entry and exit transients)
+    min_height: float = 0.5  # m above the floor (NED z = 0): clear of the ground effect
 
 
 @dataclass(frozen=True)
@@ -85,18 +86,22 @@ class ThrustCalibration:
 
 
 def hover_windows(t: FloatArray, v: FloatArray, T: FloatArray, hover_thrust: float,
-                  criteria: HoverCriteria = HoverCriteria()) -> list[tuple[int, int]]:
+                  criteria: HoverCriteria = HoverCriteria(),
+                  height: FloatArray | None = None) -> list[tuple[int, int]]:
     """Index spans ``[i0, i1)`` of the rows that hover.
 
     Parameters
     ----------
     t : (N,) s, increasing.  v : (N, 3) velocity, m/s (NED).  T : (N,) commanded thrust, N.
+    height : (N,) m above the floor (``-p_z``); None: not checked.
     hover_thrust : float
         ``m g`` of the weighed mass, N (the airborne test is ``T >= min_thrust m g``).
     """
     ok = np.isfinite(v).all(axis=1) & np.isfinite(T)
     ok &= np.linalg.norm(np.where(np.isfinite(v), v, 0.0), axis=1) <= criteria.max_speed
     ok &= T >= criteria.min_thrust * hover_thrust
+    if height is not None:
+        ok &= height >= criteria.min_height
     spans: list[tuple[int, int]] = []
     i, n = 0, len(t)
     while i < n:
@@ -116,12 +121,14 @@ def hover_windows(t: FloatArray, v: FloatArray, T: FloatArray, hover_thrust: flo
 
 def calibrate_thrust(t: FloatArray, v: FloatArray, T: FloatArray, *, mass: float,
                      gravity: float, criteria: HoverCriteria = HoverCriteria(),
+                     height: FloatArray | None = None,
                      source: str = "flight") -> ThrustCalibration:
     """Thrust scale ``T_true / T_cmd`` from the hover windows of a flight (module docstring).
 
     Parameters
     ----------
     t : (N,) s.  v : (N, 3) m/s, NED.  T : (N,) commanded collective thrust, N.
+    height : (N,) m above the floor; None: the ``min_height`` criterion is not applied.
     mass : float
         Weighed mass, kg.
     gravity : float
@@ -137,12 +144,13 @@ def calibrate_thrust(t: FloatArray, v: FloatArray, T: FloatArray, *, mass: float
     t = np.asarray(t, dtype=np.float64)
     v = np.asarray(v, dtype=np.float64)
     T = np.asarray(T, dtype=np.float64)
-    spans = hover_windows(t, v, T, mass * gravity, criteria)
+    spans = hover_windows(t, v, T, mass * gravity, criteria, height)
     if not spans:
         raise ConfigError(source, "hover", (
             f"no hover window: none of at least {criteria.min_duration:g} s with speed <= "
-            f"{criteria.max_speed:g} m/s and thrust >= {criteria.min_thrust:g} m g (fly a "
-            "hover of a few seconds, e.g. the mission's hold after take-off)"))
+            f"{criteria.max_speed:g} m/s, thrust >= {criteria.min_thrust:g} m g and height >= "
+            f"{criteria.min_height:g} m (fly a hover of a few seconds clear of the ground "
+            "effect, e.g. the mission's hold after take-off)"))
     windows = []
     e3g = np.array([0.0, 0.0, gravity])
     for lo, hi in spans:
