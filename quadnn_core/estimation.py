@@ -47,12 +47,14 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
 from quadnn_core.config import ConfigError, param
-from quadnn_core.so3 import logm_so3, quat_to_rot
+from quadnn_core.ops import SCALAR, Comps, Ops
+from quadnn_core.so3 import logm_any, matmul_c, quat_to_rot_c
 from quadnn_core.types import VehicleState
 
 FloatArray = NDArray[np.float64]
@@ -219,11 +221,111 @@ def _first_nonfinite(stamp: float, p: FloatArray, q: FloatArray) -> str | None:
     return None
 
 
+class EstimatorConstants(NamedTuple):
+    """:class:`EstimatorParams` as :func:`estimator_kernel` takes them (floats or rows)."""
+
+    max_dt: Any
+    min_dt: Any
+    max_speed: Any
+    max_rate: Any
+    max_qerr: Any
+    alpha: Any
+
+    @staticmethod
+    def of(p: EstimatorParams) -> EstimatorConstants:
+        return EstimatorConstants(p.max_dt, p.min_dt, p.max_speed, p.max_rate,
+                                  p.max_quat_norm_error, p.velocity_filter)
+
+
+#: :attr:`EstimatorUpdate.code` of a nominal sample; other codes index :data:`REASONS`.
+NOMINAL = -1
+_CODE = {r: i for i, r in enumerate(REASONS)}
+
+
+class EstimatorUpdate(NamedTuple):
+    """What :func:`estimator_kernel` decided for one pose (floats or rows)."""
+
+    code: Any  # NOMINAL or the index in REASONS of the first check that fired
+    accepted: Any  # used, possibly after a reset
+    stamp: Any  # the new state: last accepted stamp (NaN: none), s
+    p: list[Any]
+    R: list[Any]
+    v: list[Any]
+    Omega: list[Any]
+    valid: Any
+    norm: Any  # what the checks measured: quaternion norm, dt (s), distance (m), ...
+    dt: Any
+    distance: Any
+    speed: Any
+    angle: Any
+    rate: Any
+
+
+def estimator_kernel(k: EstimatorConstants, last_stamp: Any, last_p: Comps,
+                     last_R: Comps, last_v: Comps, last_O: Comps,
+                     valid: Any, stamp: Any, p: Comps, q: Comps,
+                     ns: Ops = SCALAR) -> EstimatorUpdate:
+    """The checks of the module table and the differencing, in that order, on one pose.
+
+    ``last_*`` the state (``last_stamp`` NaN before the first pose), ``R`` row-major (9), ``p``
+    NED (3), ``q`` ``[x, y, z, w]``; floats (one estimator) or rows (one per run of a batch).
+    """
+    isf, where = ns.isfinite, ns.where
+    fin = (isf(stamp) & isf(p[0]) & isf(p[1]) & isf(p[2]) & isf(q[0]) & isf(q[1]) & isf(q[2])
+           & isf(q[3]))
+    q0, q1, q2, q3 = q
+    norm = ns.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+    live = fin & (ns.abs(norm - 1.0) <= k.max_qerr)
+    nq = where(norm > 0.0, norm, 1.0)
+    R_k = quat_to_rot_c(q0 / nq, q1 / nq, q2 / nq, q3 / nq)
+    has = live & (last_stamp == last_stamp)  # a previous pose (NaN: none)
+    first = live & (last_stamp != last_stamp)
+    dt = stamp - last_stamp
+    jump = has & (dt < -k.max_dt)
+    ooo = has & (dt < 0.0) & (dt >= -k.max_dt)
+    dup = has & (dt >= 0.0) & (dt < k.min_dt)
+    gap = has & (dt > k.max_dt)
+    normal = has & (dt >= k.min_dt) & (dt <= k.max_dt)
+    dts = where(dt > 0.0, dt, 1.0)
+    dp = [p[0] - last_p[0], p[1] - last_p[1], p[2] - last_p[2]]
+    distance = ns.sqrt(dp[0] * dp[0] + dp[1] * dp[1] + dp[2] * dp[2])
+    speed = distance / dts
+    ok_p = normal & (speed <= k.max_speed)
+    # relative rotation in the body frame at t_{k-1}: R_k = R_{k-1} exp(S(phi))
+    phi = logm_any(matmul_c(last_R, R_k, transpose_a=True), ns)
+    angle = ns.sqrt(phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2])
+    rate = angle / dts
+    ok = ok_p & (rate <= k.max_rate)
+    C = _CODE
+    code = where(fin, where(live, where(jump, C["time_jump_back"], where(ooo, C["out_of_order"],
+           where(dup, C["duplicate"], where(gap, C["gap"], where(
+               normal & (speed > k.max_speed), C["outlier_position"],
+               where(ok_p & (rate > k.max_rate), C["outlier_attitude"], NOMINAL)))))),
+           C["quat_norm"]), C["nonfinite"])
+    reset = first | jump | gap
+    acc = reset | ok
+    a = k.alpha
+    filt = ok & valid
+    v_new, O_new = [], []
+    for i in range(3):
+        v_raw, O_raw = dp[i] / dts, phi[i] / dts
+        v_k = where(filt, a * v_raw + (1.0 - a) * last_v[i], v_raw)
+        O_k = where(filt, a * O_raw + (1.0 - a) * last_O[i], O_raw)
+        v_new.append(where(reset, 0.0, where(ok, v_k, last_v[i])))
+        O_new.append(where(reset, 0.0, where(ok, O_k, last_O[i])))
+    return EstimatorUpdate(
+        code, acc, where(acc, stamp, last_stamp), [where(acc, p[i], last_p[i]) for i in range(3)],
+        [where(acc, R_k[i], last_R[i]) for i in range(9)], v_new, O_new,
+        where(reset, False, ok | valid), norm, dt, distance, speed, angle, rate)
+
+
 def estimator_step(
     params: EstimatorParams, state: EstimatorState, stamp: float, p: FloatArray,
     q_xyzw: FloatArray,
 ) -> tuple[EstimatorState, EstimateResult]:
     """Validate one stamped pose and update the estimate (pure: returns the new state).
+
+    :func:`estimator_kernel` on floats, with the reason explained in words.
 
     Parameters
     ----------
@@ -247,102 +349,57 @@ def estimator_step(
     if p_k.shape != (3,) or q.shape != (4,):
         raise ValueError(f"expected p (3,) and q_xyzw (4,), got {p_k.shape} and {q.shape}")
     t_k = float(stamp)
-
-    msg = _first_nonfinite(t_k, p_k, q)
-    if msg is not None:
-        return _reject(state, "nonfinite", msg)
-
-    norm = math.hypot(*(float(c) for c in q))  # overflow-safe
-    norm_error = abs(norm - 1.0)
-    if not norm_error <= params.max_quat_norm_error:
-        return _reject(
-            state, "quat_norm",
-            f"q_xyzw norm {norm:.6g} differs from 1 by {norm_error:.3g} "
-            f"(expected at most max_quat_norm_error = {params.max_quat_norm_error:g})",
-        )
+    last = state.stamp
+    u = estimator_kernel(
+        EstimatorConstants.of(params), math.nan if last is None else last, state.p.tolist(),
+        state.R.ravel().tolist(), state.v.tolist(), state.Omega.tolist(), state.velocity_valid,
+        t_k, p_k.tolist(), q.tolist())
+    reason = None if u.code == NOMINAL else REASONS[u.code]
+    if not u.accepted:
+        assert reason is not None
+        return _reject(state, reason, _explain(params, reason, u, t_k, last, p_k, q, state))
     notes = []
-    if norm != 1.0:
-        notes.append(f"q_xyzw norm {norm:.6g} renormalised")
-    R_k = quat_to_rot(q / norm)
-
-    reset_reason: str | None = None
-    if state.stamp is None:
+    if u.norm != 1.0:
+        notes.append(f"q_xyzw norm {u.norm:.6g} renormalised")
+    if last is None:
         notes.append("first sample since reset: no velocity or body rate yet")
-    else:
-        with np.errstate(over="ignore", invalid="ignore"):
-            dt = t_k - state.stamp
-        last = state.stamp
-        if dt < -params.max_dt:
-            reset_reason = "time_jump_back"
-            notes.append(
-                f"stamp {t_k!r} s is {-dt:.6g} s before the last accepted stamp {last!r} s "
-                f"(more than max_dt = {params.max_dt:g} s): estimator reset"
-            )
-        elif dt < 0.0:
-            return _reject(
-                state, "out_of_order",
-                f"stamp {t_k!r} s is {-dt:.6g} s before the last accepted stamp {last!r} s "
-                f"(expected increasing stamps)",
-            )
-        elif dt < params.min_dt:
-            return _reject(
-                state, "duplicate",
-                f"stamp {t_k!r} s is only {dt:.3g} s after the last accepted stamp {last!r} s "
-                f"(expected at least min_dt = {params.min_dt:g} s)",
-            )
-        elif dt > params.max_dt:
-            reset_reason = "gap"
-            notes.append(
-                f"stamp {t_k!r} s is {dt:.6g} s after the last accepted stamp {last!r} s "
-                f"(more than max_dt = {params.max_dt:g} s): differencing reset"
-            )
-
-    if state.stamp is None or reset_reason is not None:
-        counts = state.counts if reset_reason is None else _count(state, reset_reason)
-        new = EstimatorState(
-            stamp=t_k, p=_frozen(p_k), R=_frozen(R_k), velocity_valid=False,
-            n_accepted=state.n_accepted + 1, counts=dict(counts),
-        )
-        return new, EstimateResult(
-            True, reset_reason, new.vehicle_state(), False, "; ".join(notes)
-        )
-
-    with np.errstate(over="ignore", invalid="ignore"):  # huge but finite jumps give inf
-        dp = p_k - state.p
-        distance = float(np.linalg.norm(dp))
-    speed = distance / dt
-    if not speed <= params.max_speed:
-        return _reject(
-            state, "outlier_position",
-            f"p = {p_k.tolist()} m moved {distance:.6g} m in {dt:.6g} s from "
-            f"the last accepted p = {state.p.tolist()} m: {speed:.6g} m/s "
-            f"(expected at most max_speed = {params.max_speed:g} m/s)",
-        )
-    # Relative rotation in the body frame at t_{k-1}: R_k = R_{k-1} exp(S(phi)).
-    phi = logm_so3(state.R.T @ R_k)
-    angle = float(np.linalg.norm(phi))
-    rate = angle / dt
-    if not rate <= params.max_rate:
-        return _reject(
-            state, "outlier_attitude",
-            f"q_xyzw = {q.tolist()} turned {math.degrees(angle):.4g} deg in {dt:.6g} s from the "
-            f"last accepted attitude: {rate:.6g} rad/s "
-            f"(expected at most max_rate = {params.max_rate:g} rad/s)",
-        )
-
-    v_raw = dp / dt
-    Omega_raw = phi / dt
-    if state.velocity_valid:
-        a = params.velocity_filter
-        v_k = a * v_raw + (1.0 - a) * state.v
-        Omega_k = a * Omega_raw + (1.0 - a) * state.Omega
-    else:
-        v_k, Omega_k = v_raw, Omega_raw
+    elif reason == "time_jump_back":
+        notes.append(f"stamp {t_k!r} s is {-u.dt:.6g} s before the last accepted stamp {last!r} "
+                     f"s (more than max_dt = {params.max_dt:g} s): estimator reset")
+    elif reason == "gap":
+        notes.append(f"stamp {t_k!r} s is {u.dt:.6g} s after the last accepted stamp {last!r} s "
+                     f"(more than max_dt = {params.max_dt:g} s): differencing reset")
+    counts = state.counts if reason is None else _count(state, reason)
     new = EstimatorState(
-        stamp=t_k, p=_frozen(p_k), R=_frozen(R_k), v=_frozen(v_k), Omega=_frozen(Omega_k),
-        velocity_valid=True, n_accepted=state.n_accepted + 1, counts=dict(state.counts),
-    )
-    return new, EstimateResult(True, None, new.vehicle_state(), True, "; ".join(notes))
+        stamp=t_k, p=_frozen(p_k), R=_frozen(np.array(u.R).reshape(3, 3)),
+        v=_frozen(np.array(u.v)), Omega=_frozen(np.array(u.Omega)), velocity_valid=bool(u.valid),
+        n_accepted=state.n_accepted + 1, counts=dict(counts))
+    return new, EstimateResult(True, reason, new.vehicle_state(), new.velocity_valid,
+                               "; ".join(notes))
+
+
+def _explain(params: EstimatorParams, reason: str, u: EstimatorUpdate, t_k: float,
+             last: float | None, p_k: FloatArray, q: FloatArray, state: EstimatorState) -> str:
+    """The words of a rejection: the offending field and value, and what was expected."""
+    if reason == "nonfinite":
+        return _first_nonfinite(t_k, p_k, q) or "non-finite sample"
+    if reason == "quat_norm":
+        err = abs(u.norm - 1.0)
+        return (f"q_xyzw norm {u.norm:.6g} differs from 1 by {err:.3g} "
+                f"(expected at most max_quat_norm_error = {params.max_quat_norm_error:g})")
+    if reason == "out_of_order":
+        return (f"stamp {t_k!r} s is {-u.dt:.6g} s before the last accepted stamp {last!r} s "
+                f"(expected increasing stamps)")
+    if reason == "duplicate":
+        return (f"stamp {t_k!r} s is only {u.dt:.3g} s after the last accepted stamp {last!r} s "
+                f"(expected at least min_dt = {params.min_dt:g} s)")
+    if reason == "outlier_position":
+        return (f"p = {p_k.tolist()} m moved {u.distance:.6g} m in {u.dt:.6g} s from "
+                f"the last accepted p = {state.p.tolist()} m: {u.speed:.6g} m/s "
+                f"(expected at most max_speed = {params.max_speed:g} m/s)")
+    return (f"q_xyzw = {q.tolist()} turned {math.degrees(u.angle):.4g} deg in {u.dt:.6g} s "
+            f"from the last accepted attitude: {u.rate:.6g} rad/s "
+            f"(expected at most max_rate = {params.max_rate:g} rad/s)")
 
 
 class PoseEstimator:

@@ -25,12 +25,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
 from quadnn_core.config import param
-from quadnn_core.so3 import expm_so3
+from quadnn_core.ops import SCALAR, Comps, Ops
+from quadnn_core.so3 import expm_c, matmul_c
 
 FloatArray = NDArray[np.float64]
 
@@ -98,6 +100,7 @@ class MocapSensor:
 
     def __init__(self, params: MocapParams) -> None:
         self.params = params
+        self.consts = SensorConstants.of(params)
 
     @property
     def period(self) -> float:
@@ -148,22 +151,60 @@ class MocapSensor:
         -------
         PoseSample, or ``None`` when the frame is dropped.
         """
-        prm = self.params
         p_true = np.asarray(p, dtype=np.float64)
         R_true = np.asarray(R, dtype=np.float64)
         if p_true.shape != (3,) or R_true.shape != (3, 3):
             raise ValueError(f"expected p (3,) and R (3, 3), got {p_true.shape}, {R_true.shape}")
-        u = rng.random(2)
-        n = rng.standard_normal(11)
-        if u[0] < prm.dropout_prob:
+        u = rng.random(2).tolist()
+        n = rng.standard_normal(11).tolist()
+        if not u[0] >= self.params.dropout_prob:
             return None
-        p_meas = p_true + prm.position_noise * n[0:3]
-        R_meas = R_true @ expm_so3(math.radians(prm.attitude_noise) * n[3:6])
-        if u[1] < prm.outlier_prob:
-            direction = n[6:9]
-            norm = float(np.linalg.norm(direction))
-            direction = direction / norm if norm > 0.0 else np.array([1.0, 0.0, 0.0])
-            p_meas = p_meas + prm.outlier_magnitude * direction
-        stamp = t + prm.jitter * float(n[9])
-        arrival = t + prm.latency + prm.jitter * abs(float(n[10]))
-        return PoseSample(stamp=stamp, p=p_meas, R=R_meas, available_at=arrival)
+        _, stamp, arrival, p_meas, R_meas = measure_pose(
+            self.consts, t, p_true.tolist(), R_true.ravel().tolist(), u, n)
+        return PoseSample(stamp=stamp, p=np.array(p_meas), R=np.array(R_meas).reshape(3, 3),
+                          available_at=arrival)
+
+
+class SensorConstants(NamedTuple):
+    """:class:`MocapParams` as :func:`measure_pose` takes them (floats or ``(B,)`` rows)."""
+
+    pos_noise: Any  # m
+    att_noise: Any  # rad
+    latency: Any  # s
+    jitter: Any  # s
+    dropout: Any
+    outlier_prob: Any
+    outlier_mag: Any  # m
+
+    @staticmethod
+    def of(p: MocapParams) -> SensorConstants:
+        return SensorConstants(p.position_noise, math.radians(p.attitude_noise), p.latency,
+                               p.jitter, p.dropout_prob, p.outlier_prob, p.outlier_magnitude)
+
+
+def measure_pose(k: SensorConstants, t: Any, p: Comps, R: Comps,
+                 u: Comps, n: Comps, ns: Ops = SCALAR
+                 ) -> tuple[Any, Any, Any, list[Any], list[Any]]:
+    """The sensor model on one frame's draws ``u`` (2 uniforms), ``n`` (11 normals).
+
+    ``p`` NED (3), ``R`` row-major (9), floats or rows. Returns ``(delivered, stamp,
+    available_at, p_meas (3), R_meas (9))``; a dropped frame's other values are meaningless.
+    """
+    delivered = u[0] >= k.dropout
+    pn = k.pos_noise
+    p_meas = [p[0] + pn * n[0], p[1] + pn * n[1], p[2] + pn * n[2]]
+    an = k.att_noise
+    R_meas = matmul_c(R, expm_c(an * n[3], an * n[4], an * n[5], ns))
+    out = u[1] < k.outlier_prob
+    if ns.any(out):  # a position outlier along a uniformly random direction
+        d0, d1, d2 = n[6], n[7], n[8]
+        norm = ns.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        pos = norm > 0.0
+        safe = ns.where(pos, norm, 1.0)
+        unit = (ns.where(pos, d0 / safe, 1.0), ns.where(pos, d1 / safe, 0.0),
+                ns.where(pos, d2 / safe, 0.0))
+        mag = k.outlier_mag
+        p_meas = [ns.where(out, p_meas[i] + mag * unit[i], p_meas[i]) for i in range(3)]
+    stamp = t + k.jitter * n[9]
+    arrival = t + k.latency + k.jitter * ns.abs(n[10])
+    return delivered, stamp, arrival, p_meas, R_meas

@@ -15,10 +15,12 @@ with ``f_d = f_aero + f_w + f_g`` and ``tau_d = tau_aero`` (:mod:`.aero`, :mod:`
 allocation of ``(T, tau)`` (:mod:`.rotors`). After each step ``R`` is projected back onto SO(3)
 and the floor (``z <= 0``) is enforced.
 
-The derivative is evaluated on plain Python floats: at this size that is several times faster
-than numpy (whose calls cost about a microsecond each). :meth:`Airframe.disturbance` evaluates the
-same models through the readable numpy functions of the sub-modules; the tests hold the two
-equal.
+The derivative is a kernel (:func:`make_rhs`, :mod:`quadnn_core.ops`): plain Python floats here
+(at this size several times faster than numpy, whose calls cost about a microsecond each),
+``(B,)`` rows in :mod:`quadnn_core.sim.batch`. A new physics term goes into :func:`make_rhs`
+(and its constants into :func:`rhs_constants`): both simulators fly it.
+:meth:`Airframe.disturbance` evaluates the same models through the readable numpy functions
+of the sub-modules; the tests hold the two equal.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,13 +36,14 @@ from numpy.typing import NDArray
 from quadnn_core.airframe.aero import aero_wrench
 from quadnn_core.airframe.ground import ground_effect_z
 from quadnn_core.airframe.params import MAX_LAG_STEP_RATIO, AirframeParams
-from quadnn_core.airframe.rotors import RotorAllocation
+from quadnn_core.airframe.rotors import RotorAllocation, allocate
 from quadnn_core.airframe.wind import noise_std, wind_force
+from quadnn_core.ops import SCALAR, Comps, Ops
 from quadnn_core.so3 import orthonormalize
 from quadnn_core.types import Command, VehicleState
 
 FloatArray = NDArray[np.float64]
-_Rhs = Callable[[Sequence[float], Sequence[float]], list[float]]
+_Rhs = Callable[[Comps, Comps], list[Any]]
 
 # Layout of the integrator's state vector.
 _P, _V, _R, _W, _VW, _TR, _N = 0, 3, 6, 15, 18, 21, 25
@@ -107,44 +111,99 @@ class StepInfo:
     tau: FloatArray
 
 
-def _make_rhs(params: AirframeParams) -> _Rhs:
-    """Build the derivative ``f(y, u)`` of the integrator state on plain floats.
+class RhsConstants(NamedTuple):
+    """Constants of the derivative: floats (one run) or ``(B,)`` rows (a batch).
 
-    ``y`` follows the ``_P.._TR`` layout; ``u = (T_c1..T_c4 / time_constant, c_w1..c_w3)`` with
-    ``c_w = rate ⊙ (mean + gain ⊙ w_d)`` holds the step's constant inputs.
+    A term that is off has zero constants, so a batch row of a run without it adds nothing.
     """
+
+    inv_m: Any  # 1 / m, 1/kg
+    mg: Any  # m g, N
+    ij: tuple[Any, Any, Any]  # 1 / J_i
+    jd: tuple[Any, Any, Any]  # j2 - j3, j3 - j1, j1 - j2
+    a: Any  # arm / sqrt 2, m
+    k_m: Any  # yaw moment coefficient, m
+    inv_tau: Any  # 1 / motor time constant (0: no lag)
+    cA: Any  # aero c_a + c_dx (0: aero off), s/m
+    cB: Any  # c_a + c_dy
+    cb: Any  # c_b
+    cAB_a2: Any  # (cA + cB) a^2
+    air: Any  # 1.0 when the wind enters the rotor airspeed, else 0.0
+    drag: tuple[Any, Any, Any]  # wind drag (0: wind off), N s^2/m^2
+    rate: tuple[Any, Any, Any]  # wind rates (0: wind off), 1/s
+    signed: Any  # signed square of the wind drag
+    z0: Any  # ground-effect height (0: ground effect off), m
+    h_min: Any
+    c_g: Any
+    cg4: Any
+    cg4_z0: Any
+    bounded: Any  # bounded (True) or printed ground-effect form
+
+
+class RhsFlags(NamedTuple):
+    """Which terms any run has (Python bools: they select code, not values)."""
+
+    aero: bool
+    wind: bool
+    wind_air: bool
+    signed_all: bool  # every run squares the drag signed
+    signed_mixed: bool  # runs differ (``RhsConstants.signed`` is a row)
+    ground: bool
+    printed: bool  # some run uses the printed ground-effect form
+    lag: bool
+
+
+def rhs_constants(params: AirframeParams) -> tuple[RhsConstants, RhsFlags]:
+    """The constants and flags of ``params``' derivative (floats)."""
     m = params.mass
-    inv_m = 1.0 / m
-    mg = m * params.gravity
     j1, j2, j3 = params.inertia
-    ij1, ij2, ij3 = 1.0 / j1, 1.0 / j2, 1.0 / j3
-    jd1, jd2, jd3 = j2 - j3, j3 - j1, j1 - j2
     a = params.rotors.arm_length / math.sqrt(2.0)
-    k_m = params.rotors.yaw_moment_coeff
-    lag = params.rotors.time_constant > 0.0
-    inv_tau = 1.0 / params.rotors.time_constant if lag else 0.0
-
+    tc = params.rotors.time_constant
     ae = params.aero
-    aero_on = ae.enabled
-    cA, cB, cb = ae.c_a + ae.c_dx, ae.c_a + ae.c_dy, ae.c_b
-    # sum_i T_i (cA y_i^2 + cB x_i^2) = (cA + cB) a^2 T for the X layout
-    cAB_a2 = (cA + cB) * a * a
-
+    on = 1.0 if ae.enabled else 0.0
+    cA, cB, cb = on * (ae.c_a + ae.c_dx), on * (ae.c_a + ae.c_dy), on * ae.c_b
     wi = params.wind
-    wind_on = wi.enabled
-    wind_air = wind_on and wi.in_rotor_airspeed
-    signed = wi.signed_square
-    kx, ky, kz = wi.drag
-    rx, ry, rz = wi.rate
-
+    w_on = wi.enabled
     gr = params.ground
-    ground_on = gr.enabled
-    bounded = gr.form == "bounded"
-    c_g, z0, h_min = gr.c_g, gr.z0, gr.p_z_min
-    cg4 = 0.25 * c_g
-    cg4_z0 = cg4 / (z0 * z0)
+    z0 = gr.z0 if gr.enabled else 0.0
+    cg4 = 0.25 * gr.c_g
+    zero3 = (0.0, 0.0, 0.0)
+    drag = (wi.drag[0], wi.drag[1], wi.drag[2]) if w_on else zero3
+    rate = (wi.rate[0], wi.rate[1], wi.rate[2]) if w_on else zero3
+    c = RhsConstants(
+        1.0 / m, m * params.gravity, (1.0 / j1, 1.0 / j2, 1.0 / j3), (j2 - j3, j3 - j1, j1 - j2),
+        a, params.rotors.yaw_moment_coeff, 1.0 / tc if tc > 0.0 else 0.0, cA, cB, cb,
+        # sum_i T_i (cA y_i^2 + cB x_i^2) = (cA + cB) a^2 T for the X layout
+        (cA + cB) * a * a, 1.0 if w_on and wi.in_rotor_airspeed else 0.0,
+        drag, rate, wi.signed_square, z0,
+        gr.p_z_min, gr.c_g, cg4, cg4 / (gr.z0 * gr.z0), gr.form == "bounded")
+    f = RhsFlags(ae.enabled, w_on, w_on and wi.in_rotor_airspeed, wi.signed_square, False,
+                 gr.enabled, gr.enabled and gr.form != "bounded", tc > 0.0)
+    return c, f
 
-    def rhs(y: Sequence[float], u: Sequence[float]) -> list[float]:
+
+def make_rhs(c: RhsConstants, f: RhsFlags, ns: Ops = SCALAR) -> _Rhs:
+    """The derivative ``rhs(y, u)`` of the integrator state, for floats or rows (``ns``).
+
+    ``y`` follows the ``_P.._TR`` layout (25 values); ``u = (T_c1..T_c4 / time_constant,
+    c_w1..c_w3)`` with ``c_w = rate ⊙ (mean + gain ⊙ w_d)`` holds the step's constant inputs.
+    Returns the 25 derivatives as a list (``ns.stack`` makes the engine's array of it).
+    """
+    inv_m, mg = c.inv_m, c.mg
+    ij1, ij2, ij3 = c.ij
+    jd1, jd2, jd3 = c.jd
+    a, k_m, inv_tau = c.a, c.k_m, c.inv_tau
+    aero_on, wind_on, wind_air, lag = f.aero, f.wind, f.wind_air, f.lag
+    air_all = wind_air and ns.all(c.air == 1.0)
+    cA, cB, cb, cAB_a2, air = c.cA, c.cB, c.cb, c.cAB_a2, c.air
+    kx, ky, kz = c.drag
+    rx, ry, rz = c.rate
+    signed_all, signed_mixed, signed = f.signed_all, f.signed_mixed, c.signed
+    ground_on, printed = f.ground, f.printed
+    c_g, z0, h_min, cg4, cg4_z0, bounded = c.c_g, c.z0, c.h_min, c.cg4, c.cg4_z0, c.bounded
+    where, mx, absf, any_, scalar = ns.where, ns.maximum, ns.abs, ns.any, ns.scalar
+
+    def rhs(y: Comps, u: Comps) -> list[Any]:
         (_, _, pz, vx, vy, vz, r00, r01, r02, r10, r11, r12, r20, r21, r22,
          w1, w2, w3, wx, wy, wz, T1, T2, T3, T4) = y
         s12 = T1 + T2
@@ -159,8 +218,10 @@ def _make_rhs(params: AirframeParams) -> _Rhs:
         fz = mg - T * r22
         if aero_on:
             # Sec. V-A, summed over rotors in closed form (see aero.py); u3 drops out of D.
-            if wind_air:
+            if air_all:
                 dx, dy, dz = vx - wx, vy - wy, vz - wz
+            elif wind_air:
+                dx, dy, dz = vx - air * wx, vy - air * wy, vz - air * wz
             else:
                 dx, dy, dz = vx, vy, vz
             u1 = r00 * dx + r10 * dy + r20 * dz
@@ -176,14 +237,17 @@ def _make_rhs(params: AirframeParams) -> _Rhs:
             fz += r20 * b1 + r21 * b2
             tau3 -= u1 * (cb * Sx - cA * Sy) + u2 * (cB * Sx + cb * Sy) + w3 * cAB_a2 * T
         if wind_on:
-            if signed:
-                fx += kx * wx * abs(wx)
-                fy += ky * wy * abs(wy)
-                fz += kz * wz * abs(wz)
+            # Sec. V-B: f_w = drag ⊙ v_w ⊙ |v_w| (signed) or drag ⊙ v_w ⊙ v_w
+            if signed_mixed:
+                qx, qy, qz = (where(signed, absf(wx), wx), where(signed, absf(wy), wy),
+                              where(signed, absf(wz), wz))
+            elif signed_all:
+                qx, qy, qz = absf(wx), absf(wy), absf(wz)
             else:
-                fx += kx * wx * wx
-                fy += ky * wy * wy
-                fz += kz * wz * wz
+                qx, qy, qz = wx, wy, wz
+            fx += kx * wx * qx
+            fy += ky * wy * qy
+            fz += kz * wz * qz
             dwx = u[4] - rx * wx
             dwy = u[5] - ry * wy
             dwz = u[6] - rz * wz
@@ -191,14 +255,17 @@ def _make_rhs(params: AirframeParams) -> _Rhs:
             dwx = dwy = dwz = 0.0
         if ground_on:
             h = -pz
-            if h < h_min:
-                h = h_min
-            if h < z0:
-                if bounded:
-                    fz += cg4_z0 - cg4 / (h * h)
-                else:
+            near = h < z0  # max(h, h_min) < z0 only if h < z0: most steps stop here
+            if near if scalar else any_(near):
+                h = mx(h, h_min)
+                inside = h < z0
+                inv = cg4 / (h * h)
+                if printed:
                     d = z0 - h
-                    fz -= cg4 / (h * h) - c_g / (d * d)
+                    fg = where(bounded, cg4_z0 - inv, -(inv - c_g / (d * d)))
+                else:
+                    fg = cg4_z0 - inv
+                fz += where(inside, fg, 0.0)
         if lag:
             dT1 = u[0] - inv_tau * T1
             dT2 = u[1] - inv_tau * T2
@@ -224,11 +291,19 @@ def _make_rhs(params: AirframeParams) -> _Rhs:
     return rhs
 
 
-def _rk4(rhs: _Rhs, y: list[float], u: Sequence[float], h: float,
-         k1: list[float] | None = None) -> list[float]:
+def rk4(rhs: _Rhs, y: Any, u: Comps, h: Any, k1: Any = None, ns: Ops = SCALAR) -> Any:
     """One classic Runge-Kutta 4 step of ``dy/dt = rhs(y, u)`` with ``u`` held (``k1``: the
-    first stage, ``rhs(y, u)``, when it is known already)."""
+    first stage, ``rhs(y, u)``, when it is known already). ``y``: a list of floats, or a
+    ``(k, B)`` array with ``ns`` :data:`~quadnn_core.ops.ROWS`."""
     hh = 0.5 * h
+    if not ns.scalar:
+        st = ns.stack
+        if k1 is None:
+            k1 = st(rhs(y, u))
+        k2 = st(rhs(y + hh * k1, u))
+        k3 = st(rhs(y + hh * k2, u))
+        k4 = st(rhs(y + h * k3, u))
+        return y + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
     if k1 is None:
         k1 = rhs(y, u)
     k2 = rhs([a + hh * b for a, b in zip(y, k1, strict=True)], u)
@@ -241,30 +316,31 @@ def _rk4(rhs: _Rhs, y: list[float], u: Sequence[float], h: float,
     ]
 
 
-def _reorthonormalize(y: list[float]) -> None:
-    """Project the rotation entries of ``y`` (in place) back onto SO(3).
+def newton_orthonormalize(R: Comps, ns: Ops = SCALAR) -> tuple[list[Any], Any]:
+    """One Newton step of the polar decomposition of ``R`` (row-major 9) and ``max |E|``.
 
-    One Newton step of the polar decomposition, ``R <- R (3 I - R^T R) / 2 = R (I - E / 2)``
-    with ``E = R^T R - I``, squares the deviation; an RK4 step leaves ``|E| ~ 1e-13``, so the
-    result is orthonormal to rounding. Larger deviations go through the SVD.
+    ``R <- R (3 I - R^T R) / 2 = R (I - E / 2)`` with ``E = R^T R - I`` squares the deviation;
+    an RK4 step leaves ``|E| ~ 1e-13``. Beyond :data:`_ORTHO_NEWTON_MAX` the caller takes the
+    SVD (:func:`~quadnn_core.so3.orthonormalize`) instead.
     """
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = y[_R:_W]
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = R
     e00 = r00 * r00 + r10 * r10 + r20 * r20 - 1.0
     e11 = r01 * r01 + r11 * r11 + r21 * r21 - 1.0
     e22 = r02 * r02 + r12 * r12 + r22 * r22 - 1.0
     e01 = r00 * r01 + r10 * r11 + r20 * r21
     e02 = r00 * r02 + r10 * r12 + r20 * r22
     e12 = r01 * r02 + r11 * r12 + r21 * r22
-    if max(abs(e00), abs(e11), abs(e22), abs(e01), abs(e02), abs(e12)) > _ORTHO_NEWTON_MAX:
-        y[_R:_W] = orthonormalize(np.array(y[_R:_W]).reshape(3, 3)).ravel().tolist()
-        return
+    if ns.scalar:
+        err = max(abs(e00), abs(e11), abs(e22), abs(e01), abs(e02), abs(e12))
+    else:
+        err = ns.max_abs(e00, e11, e22, e01, e02, e12)
     e00 *= 0.5
     e11 *= 0.5
     e22 *= 0.5
     e01 *= 0.5
     e02 *= 0.5
     e12 *= 0.5
-    y[_R:_W] = [
+    return [
         r00 - (r00 * e00 + r01 * e01 + r02 * e02),
         r01 - (r00 * e01 + r01 * e11 + r02 * e12),
         r02 - (r00 * e02 + r01 * e12 + r02 * e22),
@@ -274,7 +350,25 @@ def _reorthonormalize(y: list[float]) -> None:
         r20 - (r20 * e00 + r21 * e01 + r22 * e02),
         r21 - (r20 * e01 + r21 * e11 + r22 * e12),
         r22 - (r20 * e02 + r21 * e12 + r22 * e22),
-    ]
+    ], err
+
+
+def floor_contact(floor: Any, pz: Any, vz: Any, ns: Ops = SCALAR) -> tuple[Any, Any]:
+    """The floor at ``z = 0`` stops the vehicle and removes its downward speed (m, m/s)."""
+    contact = floor & (pz >= 0.0)
+    if contact if ns.scalar else ns.any(contact):
+        pz = ns.where(contact, 0.0, pz)
+        vz = ns.where(contact & (vz > 0.0), 0.0, vz)
+    return pz, vz
+
+
+def wind_input(wd: Comps, fan: Any, rm: Comps, rg: Comps,
+               frm: Comps, frg: Comps, ns: Ops = SCALAR) -> list[Any]:
+    """``c_w = rate ⊙ (mean + gain ⊙ w_d)`` (Sec. V-B), with the fan's mean and gain while
+    ``fan`` (Sec. V-F); ``rm = rate ⊙ mean``, ``rg = rate ⊙ gain``, ``frm``, ``frg`` the fan's."""
+    m, g = (frm, frg) if fan is True else (rm, rg) if fan is False else (
+        ns.where(fan, frm, rm), ns.where(fan, frg, rg))
+    return [m[0] + g[0] * wd[0], m[1] + g[1] * wd[1], m[2] + g[2] * wd[2]]
 
 
 class Airframe:
@@ -289,7 +383,7 @@ class Airframe:
         self.params = params if params is not None else AirframeParams()
         p = self.params
         self.allocation = RotorAllocation(p.rotors)
-        self._rhs = _make_rhs(p)
+        self._rhs = make_rhs(*rhs_constants(p))
         #: The last :meth:`accelerations` evaluation ``(state, y, u, rhs(y, u))``: the first RK4
         #: stage of a step from that state with that command (:meth:`_first_stage`).
         self._stage: tuple[AirframeState, list[float], list[float], list[float]] | None = None
@@ -369,20 +463,15 @@ class Airframe:
     def _inputs(self, T_c: Sequence[float], w_d: Sequence[float], t: float) -> list[float]:
         it = self._inv_tau
         on, off = self._fan_window
-        if on - _TIME_TOL <= t < off - _TIME_TOL:
-            rm, rg = self._fan_rm, self._fan_rg
-        else:
-            rm, rg = self._wind_rm, self._wind_rg
-        return [
-            T_c[0] * it, T_c[1] * it, T_c[2] * it, T_c[3] * it,
-            rm[0] + rg[0] * w_d[0], rm[1] + rg[1] * w_d[1], rm[2] + rg[2] * w_d[2],
-        ]
+        return [T_c[0] * it, T_c[1] * it, T_c[2] * it, T_c[3] * it, *wind_input(
+            w_d, on - _TIME_TOL <= t < off - _TIME_TOL, self._wind_rm, self._wind_rg,
+            self._fan_rm, self._fan_rg)]
 
     def _command(self, cmd: Command) -> tuple[tuple[float, float, float, float], bool]:
         tau = cmd.tau
-        T_c, sat = self.allocation.allocate_scalar(
-            float(cmd.T), float(tau[0]), float(tau[1]), float(tau[2])
-        )
+        al = self.allocation
+        T_c, sat = allocate(float(cmd.T), float(tau[0]), float(tau[1]), float(tau[2]), al._c1,
+                            al._c3, al.thrust_max)
         eff = self.params.rotors.efficiency
         if eff != (1.0, 1.0, 1.0, 1.0):
             T_c = (T_c[0] * eff[0], T_c[1] * eff[1], T_c[2] * eff[2], T_c[3] * eff[3])
@@ -435,16 +524,16 @@ class Airframe:
                 k1 = self._first_stage(state, y, u) if t == state.t else None
                 if t_next < t_end - _TIME_TOL:
                     # the noise sample changes inside this step: integrate up to the boundary
-                    y = _rk4(rhs, y, u, t_next - t, k1)
+                    y = rk4(rhs, y, u, t_next - t, k1)
                     self._post(y)
                     t = t_next
                     continue
-                y = _rk4(rhs, y, u, t_end - t, k1)
+                y = rk4(rhs, y, u, t_end - t, k1)
                 break
             w_d = _frozen(np.array(wd))
         else:
             u = self._inputs(T_c, (0.0, 0.0, 0.0), t)
-            y = _rk4(rhs, y, u, dt, self._first_stage(state, y, u))
+            y = rk4(rhs, y, u, dt, self._first_stage(state, y, u))
         self._post(y)
         ya = _frozen(np.array(y))
         nxt = AirframeState(
@@ -470,12 +559,12 @@ class Airframe:
 
     def _post(self, y: list[float]) -> None:
         """Re-orthonormalise R and enforce the floor, in place."""
-        _reorthonormalize(y)
-        if self._floor and y[_P + 2] >= 0.0:
-            # contact: the floor stops the vehicle at z = 0 and removes its downward speed
-            y[_P + 2] = 0.0
-            if y[_V + 2] > 0.0:
-                y[_V + 2] = 0.0
+        R, err = newton_orthonormalize(y[_R:_W])
+        if err > _ORTHO_NEWTON_MAX:
+            R = orthonormalize(np.array(y[_R:_W]).reshape(3, 3)).ravel().tolist()
+        y[_R:_W] = R
+        if self._floor and y[_P + 2] >= 0.0:  # in contact: the kernel's floor
+            y[_P + 2], y[_V + 2] = floor_contact(True, y[_P + 2], y[_V + 2])
 
     def accelerations(self, state: AirframeState, cmd: Command) -> tuple[FloatArray, FloatArray]:
         """True ``(dv/dt (3,) NED m/s^2, dOmega/dt (3,) body rad/s^2)`` at ``state`` under ``cmd``.
@@ -483,12 +572,18 @@ class Airframe:
         The rotor thrusts are the clipped allocation of ``cmd`` without motor lag, and the motor
         state ``state.rotor_thrust`` with lag. The floor's contact force is not included.
         """
+        k = self.derivative(state, cmd)
+        return np.array(k[_V:_R]), np.array(k[_W:_VW])
+
+    def derivative(self, state: AirframeState, cmd: Command) -> list[float]:
+        """The integrator state's derivative at ``state`` under ``cmd`` (the ``_P.._TR``
+        layout, floats); it is the first RK4 stage of the next :meth:`step` from there."""
         T_c, _ = self._command(cmd)
         y = self._pack(state, T_c)
         u = self._inputs(T_c, state.w_d.tolist(), state.t_next_wind - self._wind_Ts)
         k = self._rhs(y, u)
         self._stage = (state, y, u, k)
-        return np.array(k[_V:_R]), np.array(k[_W:_VW])
+        return k
 
     def disturbance(self, state: AirframeState) -> tuple[FloatArray, FloatArray]:
         """Disturbance ``(f_d (3,) NED N, tau_d (3,) body N m)`` at ``state``, eq. (5).

@@ -27,11 +27,13 @@ pushes the body about ``+e3``: nose to the right). Hence, with ``a = L / sqrt 2`
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from quadnn_core.airframe.params import RotorParams
+from quadnn_core.ops import SCALAR, Ops
 
 FloatArray = NDArray[np.float64]
 
@@ -115,22 +117,27 @@ class RotorAllocation:
         self, T: float, tau1: float, tau2: float, tau3: float
     ) -> tuple[tuple[float, float, float, float], bool]:
         """:meth:`allocate` on plain floats (the integrator's fast path)."""
-        # M^-1 [T, tau]: T_i = T/4 + (-d_iy tau1 + d_ix tau2)/(4 a^2) + s_i tau3 / (4 k)
-        base = 0.25 * T
-        r = self._c1 * tau1
-        p = self._c1 * tau2
-        y = self._c3 * tau3
-        raw = (base - r + p + y, base - r - p - y, base + r - p + y, base + r + p - y)
-        hi = self.thrust_max
-        saturated = False
-        out = []
-        for x in raw:
-            if x < 0.0:
-                out.append(0.0)
-                saturated = True
-            elif x > hi:
-                out.append(hi)
-                saturated = True
-            else:
-                out.append(x)
-        return (out[0], out[1], out[2], out[3]), saturated
+        return allocate(T, tau1, tau2, tau3, self._c1, self._c3, self.thrust_max)
+
+
+def allocate(T: Any, tau1: Any, tau2: Any, tau3: Any, c1: Any, c3: Any, hi: Any,
+             ns: Ops = SCALAR) -> tuple[tuple[Any, Any, Any, Any], Any]:
+    """Rotor thrusts (N) of the wrench ``(T, tau)`` clipped to ``[0, hi]``, and whether any was.
+
+    Floats or rows (``ns``); ``c1 = 1 / (4 a)``, ``c3 = 1 / (4 k_m)`` (a = arm / sqrt 2).
+    """
+    # M^-1 [T, tau]: T_i = T/4 + (-d_iy tau1 + d_ix tau2)/(4 a^2) + s_i tau3 / (4 k)
+    base = 0.25 * T
+    r = c1 * tau1
+    p = c1 * tau2
+    y = c3 * tau3
+    br = base - r
+    bq = base + r
+    x1, x2, x3, x4 = (br + p) + y, (br - p) - y, (bq - p) + y, (bq + p) - y
+    sat = ((x1 < 0.0) | (x1 > hi) | (x2 < 0.0) | (x2 > hi) | (x3 < 0.0) | (x3 > hi)
+           | (x4 < 0.0) | (x4 > hi))
+    if sat if ns.scalar else ns.any(sat):
+        mn, mx = ns.minimum, ns.maximum
+        x1, x2, x3, x4 = (mn(mx(x1, 0.0), hi), mn(mx(x2, 0.0), hi), mn(mx(x3, 0.0), hi),
+                          mn(mx(x4, 0.0), hi))
+    return (x1, x2, x3, x4), sat

@@ -12,11 +12,33 @@ It guarantees, in continuous time, ``||x_hat|| <= B + eps1`` and, for any ``||x|
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
+
+
+def projection_gain(B: float, eps1: float) -> float:
+    """``1 / (2 (eps1^2 + 2 eps1 B)^4 B^2)``, the constant of eq. (19)."""
+    return 1.0 / (2.0 * (eps1 * eps1 + 2.0 * eps1 * B) ** 4 * (B * B))
+
+
+def projection_scale(xx: Any, xy: Any, B2: Any, c: Any, eps2sq: Any,
+                     sqrt: Callable[[Any], Any] = math.sqrt) -> Any:
+    """``eta1 eta2 c``: ``Proj(y, x) = y - scale x`` where ``xx = x.x > B2`` (floats or rows).
+
+    ``xx = x^T x``, ``xy = x^T y``, ``B2 = B^2``, ``c`` :func:`projection_gain`, ``eps2sq =
+    eps2^2``; ``sqrt`` of the caller's namespace (:mod:`quadnn_core.ops`). The one place the
+    formula lives: every law and both simulators call it.
+    """
+    # eq. (19): eta1 = (x^T x - B^2)^4, eta2 = x^T y + sqrt((x^T y)^2 + eps2^2)
+    d2 = (xx - B2) * (xx - B2)
+    return c * (d2 * d2) * (xy + sqrt(xy * xy + eps2sq))
 
 
 def smooth_projection(
@@ -26,10 +48,7 @@ def smooth_projection(
     xx = float(x_hat @ x_hat)
     if xx <= B * B:
         return y
-    xy = float(x_hat @ y)
-    eta1 = (xx - B * B) ** 4
-    eta2 = xy + np.sqrt(xy * xy + eps2 * eps2)
-    scale = eta1 * eta2 / (2.0 * (eps1 * eps1 + 2.0 * eps1 * B) ** 4 * B * B)
+    scale = projection_scale(xx, float(x_hat @ y), B * B, projection_gain(B, eps1), eps2 * eps2)
     return np.asarray(y - scale * x_hat, dtype=np.float64)
 
 
@@ -51,9 +70,6 @@ def smooth_projection_rows(
     if not active.any():
         return Y, active
     xy = np.einsum("ij,ij->i", X_hat, Y)
-    c = 1.0 / (2.0 * (eps1 * eps1 + 2.0 * eps1 * B) ** 4 * B2)
-    scale = np.zeros(len(xx))
-    for i in np.flatnonzero(active):
-        q = float(xy[i])
-        scale[i] = c * (float(xx[i]) - B2) ** 4 * (q + np.sqrt(q * q + eps2 * eps2))
+    scale = np.where(active, projection_scale(xx, xy, B2, projection_gain(B, eps1),
+                                              eps2 * eps2, np.sqrt), 0.0)
     return Y - scale[:, None] * X_hat, active

@@ -99,16 +99,41 @@ from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import NDArray
 
 from quadnn_core.airframe import Airframe
-from quadnn_core.airframe.model import _ORTHO_NEWTON_MAX
+from quadnn_core.airframe.model import (
+    _ORTHO_NEWTON_MAX,
+    RhsConstants,
+    RhsFlags,
+    floor_contact,
+    make_rhs,
+    newton_orthonormalize,
+    rhs_constants,
+    rk4,
+    wind_input,
+)
 from quadnn_core.airframe.params import AirframeParams
+from quadnn_core.airframe.rotors import allocate
 from quadnn_core.airframe.wind import noise_std
 from quadnn_core.config import ConfigError
 from quadnn_core.controllers.base import Controller
 from quadnn_core.controllers.gnn_config import GNNControllerConfig
-from quadnn_core.controllers.nn_adaptive import ABSURD, NNAdaptiveController
+from quadnn_core.controllers.nn_adaptive import (
+    ABSURD,
+    AdaptConstants,
+    LawConstants,
+    NNAdaptiveController,
+    adapt_constants,
+    bracket_terms,
+    law_constants,
+    psi_update,
+    saturate,
+    theta_update,
+    tracking_errors,
+    yaw_rate_term,
+)
 from quadnn_core.controllers.nn_config import NNControllerConfig
 from quadnn_core.controllers.registry import build_controller
 from quadnn_core.faults import FaultSchedule
+from quadnn_core.ops import ROWS
 from quadnn_core.sensing import MocapSensor
 from quadnn_core.sim.batch_sensing import (
     EstimatorRows,
@@ -117,12 +142,11 @@ from quadnn_core.sim.batch_sensing import (
     SensorDraws,
     estimator_update,
     measure,
-    rot_to_quat_rows,
 )
 from quadnn_core.sim.log import ExitStatus, SimLog
-from quadnn_core.sim.session import TIME_TOL
-from quadnn_core.sim.simulate import SimConfig, simulate
-from quadnn_core.so3 import orthonormalize
+from quadnn_core.sim.session import TIME_TOL, board_torque
+from quadnn_core.sim.simulate import SimConfig, disturbance_terms, simulate
+from quadnn_core.so3 import orthonormalize, rot_to_quat_c
 from quadnn_core.trajectories import Trajectory
 
 FloatArray = NDArray[np.float64]
@@ -259,49 +283,53 @@ def schedule_key(run: BatchRun) -> tuple[tuple[str, object], ...]:
 # -- per-run arrays (batch on the last axis) ---------------------------------------------------
 
 def _take(obj: Any, idx: IntArray) -> Any:
-    """The dataclass ``obj`` with every array field restricted to the batch columns ``idx``."""
-    return dataclasses.replace(obj, **{
-        f.name: getattr(obj, f.name)[..., idx] for f in dataclasses.fields(obj)
-        if isinstance(getattr(obj, f.name), np.ndarray)
-    })
+    """``obj`` (array, tuple, NamedTuple, dataclass) with every array restricted to ``idx``."""
+    if isinstance(obj, np.ndarray):
+        return obj[..., idx]
+    if isinstance(obj, tuple):
+        vals = [_take(v, idx) for v in obj]
+        return obj._make(vals) if hasattr(obj, "_fields") else tuple(vals)  # type: ignore
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return dataclasses.replace(obj, **{
+            f.name: _take(getattr(obj, f.name), idx) for f in dataclasses.fields(obj)})
+    return obj
+
+
+def _rows(per_run: Sequence[Any]) -> Any:
+    """The per-run constants ``per_run`` (floats, tuples, NamedTuples) as ``(B,)`` rows."""
+    first = per_run[0]
+    if isinstance(first, tuple):
+        cols = [_rows([r[i] for r in per_run]) for i in range(len(first))]
+        return first._make(cols) if hasattr(first, "_fields") else tuple(cols)  # type: ignore
+    return np.array(per_run)
+
+
+def _flags(flags: Sequence[RhsFlags], signed: Sequence[bool]) -> RhsFlags:
+    """What any run of the batch needs evaluated (per-run zero constants do the rest)."""
+    wind = [f.wind for f in flags]
+    s_on = [s for s, w in zip(signed, wind, strict=True) if w]
+    return RhsFlags(
+        aero=any(f.aero for f in flags), wind=any(wind),
+        wind_air=any(f.wind_air for f in flags), signed_all=all(s_on) and bool(s_on),
+        signed_mixed=any(s_on) and not all(s_on), ground=any(f.ground for f in flags),
+        printed=any(f.printed for f in flags), lag=any(f.lag for f in flags))
 
 
 @dataclass(frozen=True)
 class _Params:
-    """Constants of every run, each ``(B,)`` or ``(k, B)``."""
+    """Constants of every run, each ``(B,)`` or ``(k, B)``; the kernels' own as rows."""
 
-    # airframe (the closure constants of quadnn_core.airframe.model._make_rhs)
-    inv_m: FloatArray
-    mg: FloatArray
-    ij: FloatArray  # (3, B) 1/j
-    jd: FloatArray  # (3, B) j2 - j3, j3 - j1, j1 - j2
-    arm: FloatArray  # arm_length / sqrt 2
-    k_m: FloatArray
-    cA: FloatArray
-    cB: FloatArray
-    cb: FloatArray
-    cAB_a2: FloatArray
-    Mb0: FloatArray  # (2, B) (-cA, -cb): b = Mb0 h1 + Mb1 h2 in the aero force
-    Mb1: FloatArray  # (2, B) (cb, -cB)
-    air: FloatArray  # 1.0 when the wind enters the rotor airspeed, else 0.0
-    drag: FloatArray  # (3, B), zero without wind
-    signed: BoolArray
-    rate: FloatArray  # (3, B), zero without wind
-    g_on: BoolArray
-    g_bounded: BoolArray
-    c_g: FloatArray
-    z0: FloatArray
-    h_min: FloatArray
-    cg4: FloatArray
-    cg4_z0: FloatArray
+    rc: RhsConstants  # airframe derivative (make_rhs)
+    law: LawConstants  # the NN law (tracking_errors, bracket_terms)
+    ak: AdaptConstants  # its adaptive laws (theta_update, psi_update)
     floor: BoolArray
+    lag: BoolArray  # motor lag: the rotor thrusts are state
     thrust_max: FloatArray
     c1: FloatArray  # allocation 0.25 / a
     c3: FloatArray  # allocation 0.25 / k_m
     eff: FloatArray  # (4, B) rotor efficiency (a motor fault), applied after clipping
-    neg_bD: FloatArray  # (3, B) minus the flight-board rate damping (zero without a board)
+    bD: FloatArray  # (3, B) flight-board rate damping (zero without a board)
     b_lim: FloatArray  # board gyro rate limit
-    neg_b_lim: FloatArray
     # wind
     w_on: BoolArray
     Ts: FloatArray
@@ -313,38 +341,16 @@ class _Params:
     fan_on: FloatArray
     fan_off: FloatArray
     # controller
-    dl: FloatArray
-    g: FloatArray
     mass: FloatArray  # nominal
-    J: FloatArray  # (3, B) nominal inertia
-    kl: FloatArray
-    kpl: FloatArray  # (3, B) K_p - k_lambda^2
-    kvl: FloatArray  # (3, B) K_v + k_lambda
-    beta: FloatArray
-    eps: FloatArray
-    om: FloatArray
-    kd0: FloatArray
-    kd1: FloatArray
+    M: FloatArray  # (4, 3, B) eq. (12) -A^T (A A^T)^-1
     k_gamma: FloatArray
     yaw_hold: BoolArray
     k_yaw: FloatArray
-    M: FloatArray  # (4, 3, B)
     c: FloatArray  # (13, B) centre line (zero for the constant neuron)
     inv_s2: FloatArray  # 1/sigma^2 (zero for the constant neuron)
     const: BoolArray  # the constant neuron (IA): ||theta_r||^2 = C_0r^2 exactly
-    # adaptation (zero gains when disabled: the update is then the identity)
-    hK: FloatArray  # dt K_theta
-    k1: FloatArray
-    thB2: FloatArray
-    c_th: FloatArray
-    th_eps2sq: FloatArray
-    lim2: FloatArray
-    k2: FloatArray
+    hK: FloatArray  # dt K_theta (zero when adaptation is off: the update is the identity)
     dtKpsi: FloatArray
-    Bp2: FloatArray
-    cp: FloatArray
-    p_eps2sq: FloatArray
-    psi_lim: FloatArray
     # run settings
     duration: FloatArray
     div: FloatArray
@@ -358,7 +364,7 @@ class _Params:
 class _State:
     """Everything that changes, batch on the last axis."""
 
-    y: FloatArray  # (21, B) p, v, R (row-major), Omega, v_w
+    y: FloatArray  # (25, B) p, v, R (row-major), Omega, v_w, rotor thrusts (model.py layout)
     C: FloatArray  # (N, 3, B) series coefficients of theta_hat^T
     mu: FloatArray  # (K, B) weighted moments sum_i g_i^2 x_i^k
     xx: FloatArray  # (3, B) squared row norms of theta_hat^T
@@ -376,56 +382,32 @@ class _State:
     n_clamped: IntArray  # (B,) ticks whose command the output guard clamped (no adaptation)
 
 
-def _build_params(runs: Sequence[BatchRun], h: float) -> _Params:
+def _build_params(runs: Sequence[BatchRun], h: float) -> tuple[_Params, RhsFlags]:
     """Constants of ``runs``; ``h`` is the controller period (the adaptive laws' Euler step)."""
     cols: dict[str, list[Any]] = {f.name: [] for f in dataclasses.fields(_Params)}
+    flags, signed = [], []
     for run in runs:
         af, cfg = run.airframe, _nn(run)
         ctl = NNAdaptiveController(cfg)  # for its constants (J, M) exactly as simulate() has them
         add = {k: v.append for k, v in cols.items()}
-        m = af.mass
-        j1, j2, j3 = af.inertia
-        add["inv_m"](1.0 / m)
-        add["mg"](m * af.gravity)
-        add["ij"]((1.0 / j1, 1.0 / j2, 1.0 / j3))
-        add["jd"]((j2 - j3, j3 - j1, j1 - j2))
-        a = af.rotors.arm_length / math.sqrt(2.0)
-        add["arm"](a)
-        add["k_m"](af.rotors.yaw_moment_coeff)
-        ae = af.aero
-        on = 1.0 if ae.enabled else 0.0
-        cA, cB, cb = on * (ae.c_a + ae.c_dx), on * (ae.c_a + ae.c_dy), on * ae.c_b
-        add["cA"](cA)
-        add["cB"](cB)
-        add["cb"](cb)
-        add["cAB_a2"]((cA + cB) * a * a)
-        add["Mb0"]((-cA, -cb))
-        add["Mb1"]((cb, -cB))
-        wi = af.wind
-        won = wi.enabled
-        add["air"](1.0 if won and wi.in_rotor_airspeed else 0.0)
-        add["drag"](wi.drag if won else (0.0, 0.0, 0.0))
-        add["signed"](wi.signed_square)
-        add["rate"](wi.rate if won else (0.0, 0.0, 0.0))
-        gr = af.ground
-        add["g_on"](gr.enabled)
-        add["g_bounded"](gr.form == "bounded")
-        add["c_g"](gr.c_g)
-        add["z0"](gr.z0)
-        add["h_min"](gr.p_z_min)
-        cg4 = 0.25 * gr.c_g
-        add["cg4"](cg4)
-        add["cg4_z0"](cg4 / (gr.z0 * gr.z0))
+        rc, rf = rhs_constants(af)
+        flags.append(rf)
+        signed.append(af.wind.signed_square)
+        add["rc"](rc)
+        add["law"](law_constants(cfg, ctl._J.tolist()))
+        add["ak"](adapt_constants(cfg))
         add["floor"](af.floor)
+        add["lag"](rf.lag)
+        a = af.rotors.arm_length / math.sqrt(2.0)
         add["thrust_max"](af.rotors.thrust_max)
         add["c1"](0.25 / a)
         add["c3"](0.25 / af.rotors.yaw_moment_coeff)
         add["eff"](af.rotors.efficiency)
         bd = af.board
-        add["neg_bD"](tuple(-x for x in bd.rate_damping) if bd.enabled else (0.0, 0.0, 0.0))
+        add["bD"](bd.rate_damping if bd.enabled else (0.0, 0.0, 0.0))
         add["b_lim"](bd.rate_limit)
-        add["neg_b_lim"](-bd.rate_limit)
-        add["w_on"](won)
+        wi = af.wind
+        add["w_on"](wi.enabled)
         add["Ts"](wi.sample_time)
         add["w_std"](noise_std(wi))
         add["rm"]([r * mu for r, mu in zip(wi.rate, wi.mean, strict=True)])
@@ -435,27 +417,12 @@ def _build_params(runs: Sequence[BatchRun], h: float) -> _Params:
         add["frg"]([r * g for r, g in zip(wi.rate, wi.fan_gain, strict=True)])
         add["fan_on"](wi.fan_on)
         add["fan_off"](wi.fan_off)
-        # controller (the constants NNAdaptiveController.bracket / step / _adapt use)
         g = cfg.gains
-        md = cfg.model
-        add["dl"](md.delta)
-        add["g"](md.gravity)
-        add["mass"](md.mass)
-        add["J"](tuple(ctl._J.tolist()))
-        kl = g.k_lambda
-        add["kl"](kl)
-        add["kpl"]([kp - kl * kl for kp in g.K_p])
-        add["kvl"]([kv + kl for kv in g.K_v])
-        add["beta"](g.beta)
-        add["eps"](g.eps_tanh)
-        add["om"](g.Omega_max)
-        kd = g.K_d if g.damping == "controller" else (0.0, 0.0, 0.0)
-        add["kd0"](kd[0])
-        add["kd1"](kd[1])
+        add["mass"](cfg.model.mass)
+        add["M"](ctl._M)
         add["k_gamma"](g.k_gamma)
         add["yaw_hold"](g.yaw_hold)
         add["k_yaw"](g.k_yaw)
-        add["M"](ctl._M)
         if cfg.network.kind == "rbf":
             add["c"](cfg.network.centre_direction())
             add["inv_s2"](1.0 / (cfg.network.sigma * cfg.network.sigma))
@@ -465,20 +432,8 @@ def _build_params(runs: Sequence[BatchRun], h: float) -> _Params:
         add["const"](cfg.network.kind != "rbf")
         ac = cfg.adaptation
         en = 1.0 if ac.enabled else 0.0
-        B, B2 = ac.theta_B, ac.theta_B * ac.theta_B
         add["hK"](en * (h * ac.K_theta))
-        add["k1"](ac.k1)
-        add["thB2"](B2)
-        add["c_th"](1.0 / (2.0 * (ac.theta_eps1**2 + 2.0 * ac.theta_eps1 * B) ** 4 * B2))
-        add["th_eps2sq"](ac.theta_eps2**2)
-        add["lim2"]((B + ac.theta_eps1) ** 2)
-        add["k2"](ac.k2)
         add["dtKpsi"](en * (h * ac.K_psi))
-        Bp2 = ac.psi_B**2
-        add["Bp2"](Bp2)
-        add["cp"](1.0 / (2.0 * (ac.psi_eps1**2 + 2.0 * ac.psi_eps1 * ac.psi_B) ** 4 * Bp2))
-        add["p_eps2sq"](ac.psi_eps2**2)
-        add["psi_lim"](ac.psi_B + ac.psi_eps1)
         add["duration"](run.sim.duration)
         add["div"](run.sim.divergence_error)
         add["fs_stale"](run.sim.failsafe.stale_timeout)
@@ -487,9 +442,12 @@ def _build_params(runs: Sequence[BatchRun], h: float) -> _Params:
         add["tau_lim"](run.sim.limits.torque_max)
     arrays: dict[str, Any] = {}
     for name, vals in cols.items():
+        if isinstance(vals[0], tuple) and hasattr(vals[0], "_fields"):
+            arrays[name] = _rows(vals)
+            continue
         arr = np.array(vals)
         arrays[name] = np.moveaxis(arr, 0, -1).copy() if arr.ndim > 1 else arr
-    return _Params(**arrays)
+    return _Params(**arrays), _flags(flags, signed)
 
 
 def _moments(runs: Sequence[BatchRun], K: int) -> FloatArray:
@@ -526,154 +484,15 @@ def _worst_terms(kappa: float) -> int:
     return n
 
 
-# -- physics ----------------------------------------------------------------------------------
-
-@dataclass(frozen=True)
-class _Rotor:
-    """Terms of the derivative that only depend on the (held, clipped) rotor thrusts."""
-
-    T: FloatArray
-    negT: FloatArray  # -T
-    tau: FloatArray  # (3, B); tau[0:2] = (-Sy, Sx), Sx = sum_i T_i x_i, Sy = sum_i T_i y_i
-    qa: FloatArray  # cb Sx - cA Sy
-    qb: FloatArray  # cB Sx + cb Sy
-
-
-def _rotor_terms(P: _Params, Tc: FloatArray) -> _Rotor:
-    T1, T2, T3, T4 = Tc
-    s12 = T1 + T2
-    s34 = T3 + T4
-    tau1 = P.arm * (s34 - s12)
-    tau2 = P.arm * ((T1 + T4) - (T2 + T3))
-    tau3 = P.k_m * ((T1 + T3) - (T2 + T4))
-    Sx = tau2
-    Sy = -tau1
-    T = s12 + s34
-    return _Rotor(T, -T, np.stack([tau1, tau2, tau3]), P.cb * Sx - P.cA * Sy,
-                  P.cB * Sx + P.cb * Sy)
-
-
-@dataclass(frozen=True)
-class _Flags:
-    aero: bool
-    air: bool
-    wind: bool
-    signed_all: bool
-    signed_none: bool
-    ground: bool
-    printed: bool
-    bounded: bool
-
-
-# Rows of y gathered for R S(Omega) and Omega x J Omega (y: p 0-2, v 3-5, R 6-14, Omega 15-17).
-_DR_A = np.array([7, 8, 6, 10, 11, 9, 13, 14, 12])
-_DR_WA = np.array([17, 15, 16] * 3)
-_DR_B = np.array([8, 6, 7, 11, 9, 10, 14, 12, 13])
-_DR_WB = np.array([16, 17, 15] * 3)
-_DW_A = np.array([16, 17, 15])
-_DW_B = np.array([17, 15, 16])
-# (pairs of columns of R) for the off-diagonal of R^T R, and the symmetric 3x3 from 6 entries
-_COL_A = np.array([0, 0, 1])
-_COL_B = np.array([1, 2, 2])
-_SYM = np.array([0, 3, 4, 3, 1, 5, 4, 5, 2])
-
-
-def _rhs(P: _Params, F: _Flags, y: FloatArray, rt: _Rotor, uw: FloatArray) -> FloatArray:
-    """``dy/dt`` (21, B): :func:`quadnn_core.airframe.model._make_rhs` on batch rows."""
-    out = np.empty_like(y)
-    out[0:3] = y[3:6]
-    R = y[6:15].reshape(3, 3, -1)
-    w3 = y[17]
-    T = rt.T
-    f = rt.negT * R[:, 2]  # -T R e3 (fz gets + m g below)
-    f[2] += P.mg
-    if F.aero:
-        d = y[3:6] - P.air * y[18:21] if F.air else y[3:6]
-        u12 = R[0, 0:2] * d[0] + R[1, 0:2] * d[1] + R[2, 0:2] * d[2]
-        u1, u2 = u12[0], u12[1]
-        # h1 = T u1 - w3 Sy, h2 = T u2 + w3 Sx;  b1 = cb h2 - cA h1, b2 = -(cb h1 + cB h2)
-        # (as (2, B) rows: the same roundings, x - y being x + (-y) exactly)
-        hh = T * u12 + w3 * rt.tau[0:2]
-        b = P.Mb0 * hh[0] + P.Mb1 * hh[1]
-        f += R[:, 0] * b[0] + R[:, 1] * b[1]
-    if F.wind:
-        vw = y[18:21]
-        if F.signed_all:
-            last = np.abs(vw)
-        elif F.signed_none:
-            last = vw
-        else:
-            last = np.where(P.signed, np.abs(vw), vw)
-        f += P.drag * vw * last
-        out[18:21] = uw - P.rate * vw
-    else:
-        out[18:21] = 0.0
-    if F.ground:
-        hgt = np.maximum(-y[2], P.h_min)
-        inside = P.g_on & (hgt < P.z0)
-        if inside.any():
-            inv = P.cg4 / (hgt * hgt)
-            term = P.cg4_z0 - inv
-            if F.printed:
-                dz = P.z0 - hgt
-                term = np.where(P.g_bounded, term, -(inv - P.c_g / (dz * dz)))
-            f[2] += np.where(inside, term, 0.0)
-    out[3:6] = f * P.inv_m
-    # eq. (4b) dR/dt = R S(Omega): r_i1 w3 - r_i2 w2, r_i2 w1 - r_i0 w3, r_i0 w2 - r_i1 w1
-    np.subtract(y[_DR_A] * y[_DR_WA], y[_DR_B] * y[_DR_WB], out=out[6:15])
-    # eq. (5b): ((j2 - j3) w2 w3 + tau1) / j1, ...
-    acc = P.jd * y[_DW_A] * y[_DW_B]
-    if F.aero:
-        acc[0:2] += rt.tau[0:2]
-        acc[2] += rt.tau[2] - (u1 * rt.qa + u2 * rt.qb + w3 * P.cAB_a2 * T)
-    else:
-        acc += rt.tau
-    np.multiply(acc, P.ij, out=out[15:18])
-    return out
-
-
 def _post(P: _Params, y: FloatArray) -> None:
     """Re-orthonormalise R (Newton step, SVD when far off) and enforce the floor, in place."""
-    R = y[6:15].reshape(3, 3, -1)
-    Es = np.empty((6, R.shape[2]))  # E = R^T R - I: e00, e11, e22, e01, e02, e12
-    np.subtract(R[0] * R[0] + R[1] * R[1] + R[2] * R[2], 1.0, out=Es[0:3])
-    off = R[:, _COL_A] * R[:, _COL_B]
-    np.add(off[0] + off[1], off[2], out=Es[3:6])
-    far = np.flatnonzero(np.abs(Es).max(axis=0) > _ORTHO_NEWTON_MAX)
-    svd = [orthonormalize(R[:, :, b].copy()) for b in far]
-    Es *= 0.5
-    E = Es[_SYM].reshape(3, 3, -1)  # E / 2, symmetric
-    # R <- R - R (E / 2), row by row as (r_i0 e0j + r_i1 e1j) + r_i2 e2j
-    R -= R[:, 0, None] * E[0] + R[:, 1, None] * E[1] + R[:, 2, None] * E[2]
+    R, err = newton_orthonormalize(y[6:15], ROWS)
+    far = np.flatnonzero(err > _ORTHO_NEWTON_MAX).tolist()
+    svd = [orthonormalize(y[6:15, b].reshape(3, 3)).ravel() for b in far]
+    y[6:15] = R
     for b, Q in zip(far, svd, strict=True):
-        R[:, :, b] = Q
-    contact = P.floor & (y[2] >= 0.0)
-    if contact.any():
-        y[2] = np.where(contact, 0.0, y[2])
-        y[5] = np.where(contact & (y[5] > 0.0), 0.0, y[5])
-
-
-# -- the batch ---------------------------------------------------------------------------------
-
-def _allocate(P: _Params, T: FloatArray, tau: FloatArray, eff: bool
-              ) -> tuple[FloatArray, BoolArray, _Rotor]:
-    """``RotorAllocation.allocate_scalar`` (+ efficiency) of the wrench; rotor terms."""
-    base = 0.25 * T
-    rr = P.c1 * tau[0]
-    pq = P.c1 * tau[1]
-    yv = P.c3 * tau[2]
-    br = base - rr
-    bq = base + rr
-    raw = np.empty((4, br.size))
-    raw[0] = (br + pq) + yv
-    raw[1] = (br - pq) - yv
-    raw[2] = (bq - pq) + yv
-    raw[3] = (bq + pq) - yv
-    sat: BoolArray = np.any((raw < 0.0) | (raw > P.thrust_max), axis=0)
-    Tc: FloatArray = np.minimum(np.maximum(raw, 0.0), P.thrust_max)
-    if eff:  # some rotor below full efficiency
-        Tc = Tc * P.eff
-    return Tc, sat, _rotor_terms(P, Tc)
+        y[6:15, b] = Q
+    y[2], y[5] = floor_contact(P.floor, y[2], y[5], ROWS)
 
 
 def simulate_batch(runs: Sequence[BatchRun], *, log_every: int = 1,
@@ -750,18 +569,9 @@ class _Batch:
         self.sensor = MocapSensor(r0.sim.mocap)  # frame times only (the rate is shared)
         self.next_frame = self.sensor.next_frame_time(0.0) if self.mocap else math.inf
         self.frame_no = 0  # frames captured so far
-        P = _build_params(runs, self.ctrl_period)
+        P, self.F = _build_params(runs, self.ctrl_period)
         self.P = P
-        self.F = _Flags(
-            aero=bool((P.cA != 0.0).any() or (P.cB != 0.0).any() or (P.cb != 0.0).any()),
-            air=bool((P.air != 0.0).any()),
-            wind=bool(P.w_on.any()),
-            signed_all=bool(P.signed.all()), signed_none=not bool(P.signed.any()),
-            ground=bool(P.g_on.any()),
-            printed=bool((P.g_on & ~P.g_bounded).any()),
-            bounded=bool((P.g_on & P.g_bounded).any()),
-        )
-        self.yaw_any = bool(P.yaw_hold.any())
+        self.rhs = make_rhs(P.rc, self.F, ROWS)
         self.const_any = bool(P.const.any())
         self.eff_any = bool((P.eff != 1.0).any())
         # series terms: enough for any input of the worst-conditioned run, grown on demand
@@ -774,13 +584,15 @@ class _Batch:
         K = 2 * self.N_max - 1
         mu = _moments(runs, K)
         # initial state (Airframe.initial_state)
-        y = np.zeros((21, nb))
+        y = np.zeros((25, nb))
         for b, run in enumerate(runs):
+            af = run.airframe
             y[0:3, b] = run.sim.initial_position
             y[3:6, b] = run.sim.initial_velocity
             y[6:15, b] = np.eye(3).ravel()
-            if run.airframe.wind.enabled:
-                y[18:21, b] = run.airframe.wind.mean
+            if af.wind.enabled:
+                y[18:21, b] = af.wind.mean
+            y[21:25, b] = min(af.hover_thrust / 4.0, af.rotors.thrust_max)
         self.S = _State(
             y=y, C=np.zeros((self.N, 3, nb)), mu=mu, xx=np.zeros((3, nb)),
             psi=np.zeros((3, nb)), wd=np.zeros((3, nb)), uw=np.zeros((3, nb)),
@@ -846,8 +658,8 @@ class _Batch:
         self.meta: list[dict[str, object]] = [{} for _ in range(nb)]
         self.names = [r.controller_name for r in runs]
         self.rerun: dict[int, str] = {}  # original index -> why simulate() flies it instead
-        # caches of the held command's rotor terms and of the next step's first RK4 stage
-        self.alloc: tuple[FloatArray, BoolArray, _Rotor] | None = None
+        # caches of the held command's rotor thrusts and of the next step's first RK4 stage
+        self.alloc: tuple[FloatArray, BoolArray, FloatArray] | None = None
         self.k1: FloatArray | None = None
         self.live: FloatArray | None = None  # end times of the runs completing at this tick
         self._bounds()
@@ -897,6 +709,7 @@ class _Batch:
     def _compact(self, keep: IntArray) -> None:
         """Drop the batch columns not in ``keep``."""
         self.P = _take(self.P, keep)
+        self.rhs = make_rhs(self.P.rc, self.F, ROWS)
         self.S = _take(self.S, keep)
         self._bounds()
         self.w_tab = self.w_tab[keep]
@@ -1019,8 +832,7 @@ class _Batch:
                 self.next_frame = self.sensor.frame_after(tf)
         if self.board_on and self.k_board * self.board_period <= self.t + TIME_TOL:
             P, S = self.P, self.S
-            # session.board_torque: -D clip(Omega, -limit, limit)
-            S.tb = P.neg_bD * np.minimum(np.maximum(S.y[15:18], P.neg_b_lim), P.b_lim)
+            S.tb = np.array(board_torque(P.bD, P.b_lim, S.y[15:18], ROWS))
             self.k_board += 1
             self.alloc = self.k1 = None
 
@@ -1039,7 +851,7 @@ class _Batch:
         Q.stamp[s] = stamp
         Q.avail[s] = avail
         Q.p[s] = p_m
-        Q.q[s] = rot_to_quat_rows(R_m)  # the node's conversion (simulate: rot_to_quat)
+        Q.q[s] = rot_to_quat_c(R_m, ROWS)  # the node's conversion (simulate: rot_to_quat)
         self.frame_no = f + 1
 
     def _pop_frames(self, t: float) -> None:
@@ -1063,40 +875,54 @@ class _Batch:
         self.E = E
         self.Q = dataclasses.replace(Q, head=new_head)
 
+    def _allocate(self) -> tuple[FloatArray, BoolArray, FloatArray]:
+        """The held command plus the board torque on the rotors (``Airframe._command``):
+        ``(T_c (4, B), saturated, collective thrust)``; rotor rows of runs without lag set."""
+        P, S = self.P, self.S
+        tau = S.ctau + S.tb
+        Tc4, sat = allocate(S.cT, tau[0], tau[1], tau[2], P.c1, P.c3, P.thrust_max, ROWS)
+        Tc = np.array(Tc4)
+        if self.eff_any:  # some rotor below full efficiency
+            Tc *= P.eff
+        if not self.F.lag:
+            S.y[21:25] = Tc
+        elif not P.lag.all():
+            S.y[21:25] = np.where(P.lag, S.y[21:25], Tc)
+        return Tc, sat, (Tc[0] + Tc[1]) + (Tc[2] + Tc[3])
+
+    def _inputs(self, Tc: FloatArray) -> list[Any]:
+        """The step's held inputs of :func:`make_rhs` (motor command over the lag, wind)."""
+        it = self.P.rc.inv_tau
+        uw = self.S.uw
+        return [Tc[0] * it, Tc[1] * it, Tc[2] * it, Tc[3] * it, uw[0], uw[1], uw[2]]
+
     def _step(self, t_next: float) -> None:
         """``Airframe.step`` of every run from the session time to ``t_next``."""
         P, F, S = self.P, self.F, self.S
         dt = t_next - self.t
         if self.alloc is None:
-            self.alloc = _allocate(P, S.cT, S.ctau + S.tb, self.eff_any)
-        _, sat, rt = self.alloc
+            self.alloc = self._allocate()
+        Tc, sat, T_sum = self.alloc
         if self.live is None:
             S.sat |= sat
-            S.T_app = rt.T
+            S.T_app = T_sum
         else:  # a completing run only counts the steps simulate() takes before its end
             live = self.t < self.live - TIME_TOL
             S.sat |= sat & live
-            S.T_app = np.where(live, rt.T, S.T_app)
+            S.T_app = np.where(live, T_sum, S.T_app)
         t_end = self.t_air + dt
         if F.wind:
             self._wind(self.t_air, t_end)
         y = S.y
-        if self.k1 is None:
-            k1 = _rhs(P, F, y, rt, S.uw)
-        else:  # the tick's d_true evaluation; the wind input may have been redrawn since
-            k1 = self.k1
-            if F.wind:
-                k1[18:21] = S.uw - P.rate * y[18:21]
+        k1 = self.k1  # the tick's d_true evaluation; the wind input may have been redrawn since
+        if k1 is not None and F.wind:
+            k1[18:21] = S.uw - np.array(P.rc.rate) * y[18:21]
         self.k1 = None
         hs: float | FloatArray = dt
         if F.wind:
             hw = t_end - self.t_air
             hs = np.where(P.w_on, hw, dt) if hw != dt else dt
-        hh = 0.5 * hs
-        k2 = _rhs(P, F, y + hh * k1, rt, S.uw)
-        k3 = _rhs(P, F, y + hh * k2, rt, S.uw)
-        k4 = _rhs(P, F, y + hs * k3, rt, S.uw)
-        yn = y + (hs / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
+        yn = rk4(self.rhs, y, self._inputs(Tc), hs, k1, ROWS)
         _post(P, yn)
         S.y = yn
         self.t_air = t_end
@@ -1140,16 +966,13 @@ class _Batch:
         else:
             p, v, R, Om = y[0:3], y[3:6], R_t, y[15:18]
         pd, vd, ad, yaw_d = self._references(t)
-        # ---------------- controller (NNAdaptiveController.step) ----------------
-        o0, o1, o2 = Om[0], Om[1], Om[2]
-        zp = p + P.dl * R[:, 2] - pd
-        zv = v + P.dl * (R[:, 0] * o1 - R[:, 1] * o0) + P.kl * zp - vd
-        nu = np.empty((13, y.shape[1]))
-        nu[0:3] = R[0] * zp[0] + R[1] * zp[1] + R[2] * zp[2]
-        nu[3:6] = R[0] * zv[0] + R[1] * zv[1] + R[2] * zv[2]
-        nu[6] = -p[2]
-        nu[7:10] = v
-        nu[10:13] = Om
+        # ---------------- controller (NNAdaptiveController.step, the same kernels) ----------
+        Rl = list(R.reshape(9, -1))
+        Ol = [Om[0], Om[1], Om[2]]
+        zp_, zv_, nu_ = tracking_errors(P.law, Rl, p, v, Ol, pd, vd)
+        zp = np.array(zp_)
+        nu = np.array(nu_)
+        # the network in its series representation (module docstring)
         s = np.einsum("jb,jb->b", P.c, nu)
         nn = np.einsum("jb,jb->b", nu, nu)
         L = 2.0 * s * P.inv_s2
@@ -1165,31 +988,11 @@ class _Batch:
         G = np.einsum("lbm,mb->lb", self.H, ee)  # E (Q e)
         dh = np.einsum("lrb,lb->rb", S.C, G)  # theta_hat^T W
         ww = np.einsum("mb,mb->b", ee, G)  # W . W
-        J = P.J
-        jo0, jo1, jo2 = J[0] * o0, J[1] * o1, J[2] * o2
-        gy0 = (o1 * jo2 - o2 * jo1) / J[0]
-        gy1 = (o2 * jo0 - o0 * jo2) / J[1]
-        q0 = o0 * o2 - gy1
-        q1 = o1 * o2 + gy0
-        q2 = -(o0 * o0 + o1 * o1)
-        xi = P.kpl * zp + P.kvl * zv + P.dl * (R[:, 0] * q0 + R[:, 1] * q1 + R[:, 2] * q2) \
-            + dh - ad
-        xi[2] += P.g
-        e = P.beta * zp + zv
-        th = np.tanh(e / P.eps)
-        a3 = xi + th * S.psi
-        s0 = np.minimum(P.om, np.maximum(-P.om, o0))
-        s1 = np.minimum(P.om, np.maximum(-P.om, o1))
-        w = R[0] * a3[0] + R[1] * a3[1] + R[2] * a3[2]
-        w[0] -= P.kd0 * s1
-        w[1] += P.kd1 * s0
-        u = np.einsum("ijb,jb->ib", P.M, w)
-        gd = o2
-        if self.yaw_any:
-            yaw = np.arctan2(R[1, 0], R[0, 0])
-            dy = yaw - yaw_d
-            rem = dy - (2.0 * math.pi) * np.rint(dy / (2.0 * math.pi))
-            gd = np.where(P.yaw_hold, o2 + P.k_yaw * rem, o2)
+        w_, e_ = bracket_terms(P.law, Rl, Ol, zp_, zv_, dh, S.psi, ad, ROWS)
+        e = np.array(e_)
+        u = np.einsum("ijb,jb->ib", P.M, np.array(w_))  # eq. (12)
+        gd = yaw_rate_term(Rl, Ol, yaw_d, P.yaw_hold, P.k_yaw, ROWS)
+        J = P.law.J
         Tcmd = u[0]
         tau = u[1:4].copy()
         tau[2] = u[3] - P.k_gamma * gd * J[2]
@@ -1214,50 +1017,23 @@ class _Batch:
             T_c = np.where(has, T_c, 0.0)
             tau_c = np.where(has, tau_c, 0.0)
         xx_k, psi_k = S.xx, S.psi  # the law's diagnostics describe the state it commanded from
-        # ---------------- adaptation (NNAdaptiveController._adapt) ----------------
+        # ---------------- adaptation (NNAdaptiveController._adapt, the same kernels) --------
         if not (np.abs(e) < ABSURD).all():
-            # _adapt saturates absurd inputs at ABSURD, with Python's min/max: NaN -> -ABSURD
-            e = np.where(np.isnan(e), -ABSURD, np.minimum(ABSURD, np.maximum(-ABSURD, e)))
-            th = np.tanh(e / P.eps)
+            e = saturate(e, ROWS)
+        th = np.tanh(e / P.law.eps)
         xx = S.xx
-        act = xx > P.thB2
-        a_k = np.broadcast_to(1.0 - P.hK * P.k1, xx.shape)
-        if act.any():
-            xy = e * dh - P.k1 * xx
-            d2 = (xx - P.thB2) * (xx - P.thB2)
-            scale = P.c_th * (d2 * d2) * (xy + np.sqrt(xy * xy + P.th_eps2sq))
-            a_k = np.where(act, 1.0 - P.hK * (P.k1 + scale), a_k)
-        b_k = P.hK * e
+        a_k, b_k, new2, _, _ = theta_update(P.ak, xx, e, dh, ww, P.hK, ROWS)
         if not keep.all():  # the identity update where the guard clamped (exactly)
             a_k = np.where(keep, a_k, 1.0)
             b_k = np.where(keep, b_k, 0.0)
-        new2 = a_k * a_k * xx + 2.0 * a_k * b_k * dh + b_k * b_k * ww
-        guard = new2 > P.lim2
-        if guard.any():
-            f = np.where(guard, np.sqrt(P.lim2 / new2), 1.0)
-            a_k = np.where(guard, a_k * f, a_k)
-            b_k = np.where(guard, b_k * f, b_k)
-            new2 = np.where(guard, a_k * a_k * xx + 2.0 * a_k * b_k * dh + b_k * b_k * ww,
-                            new2)
+            new2 = np.where(keep, new2, xx)
         C = S.C
         C *= a_k
         C += ee[:, None, :] * b_k
         psi = S.psi
-        lam = th * e - P.k2 * psi
-        pp = psi[0] ** 2 + psi[1] ** 2 + psi[2] ** 2
-        proj = pp > P.Bp2
-        if proj.any():
-            py = psi[0] * lam[0] + psi[1] * lam[1] + psi[2] * lam[2]
-            q2 = (pp - P.Bp2) * (pp - P.Bp2)
-            sp = P.cp * (q2 * q2) * (py + np.sqrt(py * py + P.p_eps2sq))
-            lam = np.where(proj, lam - sp * psi, lam)
-        npsi = psi + P.dtKpsi * lam
-        pn = np.sqrt(npsi[0] ** 2 + npsi[1] ** 2 + npsi[2] ** 2)
-        clip = pn > P.psi_lim
-        if clip.any():
-            npsi = np.where(clip, npsi * (P.psi_lim / pn), npsi)
+        n0, n1, n2, _ = psi_update(P.ak, psi, e, th, P.dtKpsi, ROWS)
+        npsi = np.array([n0, n1, n2])
         if not keep.all():
-            new2 = np.where(keep, new2, xx)
             npsi = np.where(keep, npsi, psi)
         if self.const_any:
             new2 = np.where(P.const, C[0] * C[0], new2)
@@ -1265,20 +1041,16 @@ class _Batch:
         S.psi = npsi
         Tcmd, tau = T_c, tau_c
         # ---------------- set_command; the applied command (plus the board's torque) ---------
-        tau_a = tau + S.tb
-        self.alloc = _allocate(P, Tcmd, tau_a, self.eff_any)
-        rt = self.alloc[2]
         S.cT, S.ctau = Tcmd, tau
+        self.alloc = self._allocate()
         S.sat = np.zeros(y.shape[1], dtype=bool)
         # ---------------- d_true: lumped_disturbance() w.r.t. the controller's model -------
-        k1 = _rhs(P, self.F, y, rt, S.uw)  # also the next step's first RK4 stage
+        k1 = ROWS.stack(self.rhs(y, self._inputs(self.alloc[0])))  # the next step's stage 1
         self.k1 = k1
-        ot0, ot1, ot2 = y[15], y[16], y[17]
-        wd0 = k1[15] - (tau_a[0] - (ot1 * J[2] * ot2 - ot2 * J[1] * ot1)) / J[0]
-        wd1 = k1[16] - (tau_a[1] - (ot2 * J[0] * ot0 - ot0 * J[2] * ot2)) / J[1]
-        d_true = k1[3:6] + (Tcmd / P.mass) * R_t[:, 2]
-        d_true[2] -= P.g
-        d_true -= P.dl * ((-R_t[:, 0]) * wd1 + R_t[:, 1] * wd0)
+        tau_a = tau + S.tb
+        d_true = np.array(disturbance_terms(k1[3:6], k1[15:18], y[6:15], y[15:18], Tcmd,
+                                            tau_a[0], tau_a[1], J, P.mass, P.law.dl,
+                                            P.law.g))
         # ---------------- log (the true state) ----------------
         p_t = y[0:3]
         err = p_t - pd
@@ -1338,9 +1110,8 @@ class _Batch:
                 self._refill(b)
             ts = tn - P.Ts[due]
             fan = (P.fan_on[due] - tol <= ts) & (ts < P.fan_off[due] - tol)
-            wd = S.wd[:, due]
-            S.uw[:, due] = np.where(fan, P.frm[:, due] + P.frg[:, due] * wd,
-                                    P.rm[:, due] + P.rg[:, due] * wd)
+            S.uw[:, due] = wind_input(S.wd[:, due], fan, P.rm[:, due], P.rg[:, due],
+                                      P.frm[:, due], P.frg[:, due], ROWS)
             self.t_wind_next = float(S.t_next_w[P.w_on].min())
         if self.t_wind_next < t_end - tol:
             raise RuntimeError("simulate_batch: a wind sample boundary fell inside an "

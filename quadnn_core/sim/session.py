@@ -11,12 +11,14 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections import deque
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from quadnn_core.airframe import Airframe, AirframeState, StepInfo
 from quadnn_core.faults import FaultSchedule
+from quadnn_core.ops import SCALAR, Comps, Ops
 from quadnn_core.sensing import MocapSensor, PoseSample
 from quadnn_core.types import Command
 
@@ -25,9 +27,12 @@ FloatArray = NDArray[np.float64]
 TIME_TOL = 1e-9
 
 
-def board_torque(board_damping: tuple[float, ...], limit: float, Om: FloatArray) -> FloatArray:
-    """Onboard rate damping ``-D * clip(Omega, -limit, limit)`` (body FRD, N m)."""
-    return -np.asarray(board_damping) * np.clip(Om, -limit, limit)
+def board_torque(D: Comps, limit: Any, Om: Comps, ns: Ops = SCALAR
+                 ) -> tuple[Any, Any, Any]:
+    """Onboard rate damping ``-D * clip(Omega, -limit, limit)`` (body FRD, N m; floats/rows)."""
+    mn, mx = ns.minimum, ns.maximum
+    return (-D[0] * mn(mx(Om[0], -limit), limit), -D[1] * mn(mx(Om[1], -limit), limit),
+            -D[2] * mn(mx(Om[2], -limit), limit))
 
 
 class VehicleSession:
@@ -96,7 +101,8 @@ class VehicleSession:
                 self.next_frame = self.mocap.frame_after(tf)
         b = self._board
         if b.enabled and self._k_board * self._board_period <= self.t + tol:
-            self.tau_board = board_torque(b.rate_damping, b.rate_limit, self.state.Omega)
+            self.tau_board = np.array(board_torque(b.rate_damping, b.rate_limit,
+                                                   self.state.Omega.tolist()))
             self._board_torque = bool(self.tau_board.any())
             self._k_board += 1
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -32,6 +33,7 @@ from quadnn_core.estimation import EstimatorParams
 from quadnn_core.failsafe import FailsafeParams, Mode
 from quadnn_core.faults import FaultSchedule
 from quadnn_core.guards import OutputLimits
+from quadnn_core.ops import Comps
 from quadnn_core.sensing import MocapParams, MocapSensor
 from quadnn_core.sim.log import ExitStatus, SimLog
 from quadnn_core.sim.session import TIME_TOL, VehicleSession
@@ -85,24 +87,30 @@ def lumped_disturbance(
     and the true ones come from the airframe (clipping, aero, wind, ground effect, model error).
     With an exact model and no clipping this is ``f_d/m - delta R S(e3) J^-1 tau_d``.
     """
-    v_dot, Om_dot = airframe.accelerations(state, cmd)
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = state.R.tolist()
-    o0, o1, o2 = state.Omega.tolist()
-    j0, j1, j2 = nominal.inertia
-    tau0, tau1, _ = cmd.tau.tolist()
-    a = cmd.T / nominal.mass
-    vd0, vd1, vd2 = v_dot.tolist()
-    wd0, wd1, _ = Om_dot.tolist()
+    k = airframe.derivative(state, cmd)
+    tau = cmd.tau.tolist()
+    return np.array(disturbance_terms(k[3:6], k[15:18], state.R.ravel().tolist(),
+                                      state.Omega.tolist(), cmd.T, tau[0], tau[1],
+                                      nominal.inertia, nominal.mass, nominal.delta,
+                                      nominal.gravity))
+
+
+def disturbance_terms(vdot: Comps, wdot: Comps, R: Comps,
+                      Om: Comps, T: Any, tau0: Any, tau1: Any, J: Comps,
+                      mass: Any, dl: Any, g: Any) -> tuple[Any, Any, Any]:
+    """The kernel of :func:`lumped_disturbance` (floats or rows): ``d`` (3,) m/s^2 from the
+    true accelerations ``vdot`` (NED), ``wdot`` (body), ``R`` row-major, ``O``, the command."""
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = R
+    o0, o1, o2 = Om
+    j0, j1, j2 = J
+    a = T / mass
     # Omegadot_nom = J^-1 (tau - Omega x J Omega); only its first two components enter S(e3)
-    dw0 = wd0 - (tau0 - (o1 * j2 * o2 - o2 * j1 * o1)) / j0
-    dw1 = wd1 - (tau1 - (o2 * j0 * o0 - o0 * j2 * o2)) / j1
-    # S(e3) dOmega = [-dw1, dw0, 0]
-    dl = nominal.delta
-    return np.array([
-        vd0 + a * r02 - dl * (-r00 * dw1 + r01 * dw0),
-        vd1 + a * r12 - dl * (-r10 * dw1 + r11 * dw0),
-        vd2 + a * r22 - nominal.gravity - dl * (-r20 * dw1 + r21 * dw0),
-    ])
+    dw0 = wdot[0] - (tau0 - (o1 * j2 * o2 - o2 * j1 * o1)) / j0
+    dw1 = wdot[1] - (tau1 - (o2 * j0 * o0 - o0 * j2 * o2)) / j1
+    # eq. (8): d = (vdot - vdot_nom) - delta R S(e3) dOmega;  S(e3) dOmega = [-dw1, dw0, 0]
+    return (vdot[0] + a * r02 - dl * (-r00 * dw1 + r01 * dw0),
+            vdot[1] + a * r12 - dl * (-r10 * dw1 + r11 * dw0),
+            vdot[2] + a * r22 - g - dl * (-r20 * dw1 + r21 * dw0))
 
 
 def simulate(
