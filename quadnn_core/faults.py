@@ -20,9 +20,14 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import Any, NamedTuple
 
 from quadnn_core.config import ConfigError
+from quadnn_core.ops import SCALAR, Ops
 from quadnn_core.sensing import MocapParams
+
+#: A frame captured closer than this before an outlier burst's start counts as in it (s).
+_TIME_TOL = 1e-9
 
 KINDS = {
     "drops": ("P",),
@@ -161,3 +166,35 @@ class FaultSchedule:
         """Start of the earliest time-windowed fault (None if there is none)."""
         ts = [f.t0 for f in self.faults if f.kind in ("blackout", "outliers", "motor", "mass")]
         return min(ts) if ts else None
+
+
+class FrameFaults(NamedTuple):
+    """The frame faults of a schedule (blackouts, outlier bursts) as :meth:`apply` takes them:
+    tuples of floats for one run, of ``(B,)`` rows for a batch (padded with empty windows)."""
+
+    bo_t0: tuple[Any, ...]  # blackout windows [t0, t1), s
+    bo_t1: tuple[Any, ...]
+    burst_t0: tuple[Any, ...]  # outlier bursts: start (s), frames left, offset along +x (m)
+    burst_left: tuple[Any, ...]
+    burst_mag: tuple[Any, ...]
+
+    @staticmethod
+    def of(s: FaultSchedule) -> FrameFaults:
+        bo, bu = s._of("blackout"), s.outlier_bursts()
+        return FrameFaults(tuple(f.t0 for f in bo), tuple(f.t_end for f in bo),
+                           tuple(f.t0 for f in bu), tuple(float(f.count) for f in bu),
+                           tuple(f.value for f in bu))
+
+    def apply(self, tf: float, ok: Any, ns: Ops = SCALAR) -> tuple[Any, Any, FrameFaults]:
+        """A frame captured at ``tf`` (``ok``: delivered): whether a blackout leaves it, the
+        outlier offset (m, +x) of the bursts it falls in, and the bursts' frames left after it.
+        """
+        for t0, t1 in zip(self.bo_t0, self.bo_t1, strict=True):
+            ok = ok & ((tf < t0) | (tf >= t1))
+        dx: Any = 0.0
+        left = []
+        for t0, n, mag in zip(self.burst_t0, self.burst_left, self.burst_mag, strict=True):
+            hit = ok & (n > 0.0) & (tf >= t0 - _TIME_TOL)
+            dx = dx + ns.where(hit, mag, 0.0)
+            left.append(n - ns.where(hit, 1.0, 0.0))
+        return ok, dx, self._replace(burst_left=tuple(left))

@@ -7,10 +7,10 @@ controller. Every cell is resolved and validated first; cells the config validat
 the reason. The feasible runs that the batched simulator covers
 (:func:`~quadnn_core.sim.batch.check_run`) are grouped by the settings a batch must share
 (:func:`~quadnn_core.sim.batch.schedule_key`) and cut into fixed chunks of ``--batch`` runs;
-each chunk is one :func:`~quadnn_core.sim.batch.simulate_batch` call. Every other run (e.g.
-``--controller gnn``, motor lag, faults) is flown by the sequential ``simulate()``
-(:func:`~quadnn_core.sim.batch.simulate_run`), one run per chunk. Chunks run in local worker
-processes (``--workers``) or on a Dask cluster (``--scheduler tcp://HOST:PORT``); the column
+each chunk is one :func:`~quadnn_core.sim.batch.simulate_batch` call (``--fault`` injects a
+fault schedule into every run). Every other run (e.g. ``--controller gnn``) is flown by the
+sequential ``simulate()`` (:func:`~quadnn_core.sim.batch.simulate_run`), one run per chunk.
+Chunks run in local worker processes (``--workers``) or on a Dask cluster (``--scheduler tcp://HOST:PORT``); the column
 ``engine`` says which simulator flew each run (``batch`` | ``sequential``; a batched run whose
 failsafe left NOMINAL is re-flown by ``simulate()`` and says ``sequential``).
 
@@ -63,6 +63,7 @@ from quadnn_core.controllers.registry import (
     controller_keys,
     kind,
 )
+from quadnn_core.faults import FaultSchedule
 from quadnn_core.sim.batch import (
     RERUN_KEY,
     BatchRun,
@@ -79,7 +80,7 @@ SWEEP_CONTROLLERS = CONTROLLERS
 METRIC_KEYS = ("ss_mean_err_m", "ss_std_err_m", "ss_mean_err_xy_m", "rmse_m", "max_err_m",
                "mean_err_m", "duration_s", "saturation_time_s", "max_theta_norm", "status")
 TAIL_KEYS = ("diverged", "infeasible", "reason", "runtime_s", "engine")
-SPEC_KEYS = ("scenario", "controller", "duration", "seeds", "params", "log_every")
+SPEC_KEYS = ("scenario", "controller", "duration", "seeds", "params", "log_every", "faults")
 PRESETS: dict[str, dict[str, Any]] = {
     "fig3": {"params": ["network.h_p=0.5:5:10", "network.h_v=0.5:5:10"], "seeds": 4,
              "duration": 60.0, "scenario": "clelia_wind", "controller": "nn"},
@@ -226,6 +227,7 @@ def make_plan(spec: dict[str, Any]) -> Plan:
         raise ConfigError(_SRC, "--param", f"a parameter is swept twice ({', '.join(keys)})")
     tspec = dict(sc.trajectory)
     traj = make_trajectory(str(tspec.pop("type")), tspec)
+    faults = FaultSchedule.parse(spec.get("faults", [])) if spec.get("faults") else None
     cells: list[Cell] = []
     for index, values in enumerate(itertools.product(*grid)):
         air, simo, ctrl = dict(sc.airframe), dict(sc.sim), dict(base.controller_params)
@@ -243,7 +245,8 @@ def make_plan(spec: dict[str, Any]) -> Plan:
         except ConfigError as exc:
             cells.append(Cell(index, values, reason=f"parameter '{exc.key}': {exc.message}"))
             continue
-        runs = tuple(BatchRun(run.airframe, cfg, traj, run.sim, seed, kind=spec["controller"])
+        runs = tuple(BatchRun(run.airframe, cfg, traj, run.sim, seed, kind=spec["controller"],
+                              faults=faults)
                      for seed in range(spec["seeds"]))
         try:
             check_run(runs[0], index)
@@ -384,7 +387,7 @@ def _spec_of(args: argparse.Namespace) -> dict[str, Any]:
     log_every = args.log_every if args.log_every is not None else default_log_every(scenario)
     if log_every < 1:
         raise ConfigError(_SRC, "--log-every", "expected >= 1")
-    return {
+    spec: dict[str, Any] = {
         "scenario": scenario,
         "controller": args.controller or preset.get("controller", "nn"),
         "duration": None if duration is None else float(duration),
@@ -392,6 +395,10 @@ def _spec_of(args: argparse.Namespace) -> dict[str, Any]:
         "params": [[k, v] for k, v in parsed],
         "log_every": log_every,
     }
+    if args.fault:  # absent otherwise: a sweep.json written before faults still resumes
+        FaultSchedule.parse(args.fault)
+        spec["faults"] = list(args.fault)
+    return spec
 
 
 def default_log_every(scenario: str) -> int:
@@ -760,4 +767,6 @@ def add_sweep_parser(sub: Any) -> None:
                    help="fig3: network.h_p, network.h_v = 0.5:5:10, 4 seeds, 60 s, "
                         "clelia_wind, nn (explicit options override)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.add_argument("--fault", action="append", default=[], metavar="KIND:ARGS",
+                   help="inject a fault into every run (quadnn sim --fault syntax; repeatable)")
     s.set_defaults(func=run_sweep)

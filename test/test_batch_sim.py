@@ -50,6 +50,7 @@ class Case:
     as_generator: bool = False
     base: str = "clelia_wind"
     mocap: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    faults: tuple[str, ...] = ()
 
     def airframe(self) -> AirframeParams:
         base = scenario(self.base).airframe
@@ -73,11 +74,13 @@ class Case:
         rng: np.random.Generator | int = (
             np.random.default_rng(self.seed) if self.as_generator else self.seed)
         return BatchRun(self.airframe(), self.controller().config, self.traj,
-                        self.sim_config(), rng, kind=self.kind)
+                        self.sim_config(), rng, kind=self.kind,
+                        faults=FaultSchedule.parse(list(self.faults)))
 
     def sequential(self) -> SimLog:
         return simulate(Airframe(self.airframe()), self.controller(), self.traj,
-                        self.sim_config(), np.random.default_rng(self.seed))
+                        self.sim_config(), np.random.default_rng(self.seed),
+                        faults=FaultSchedule.parse(list(self.faults)))
 
 
 def assert_same(seq: SimLog, bat: SimLog, label: str) -> None:
@@ -303,17 +306,45 @@ def test_simulate_run_flies_any_configuration_with_simulate() -> None:
 
 # -- refusals ------------------------------------------------------------------------------------
 
+LAG = {"rotors": {"time_constant": 0.02}}
+
+
+def test_motor_lag_and_frame_faults_on_the_batch_equal_sequential_runs() -> None:
+    """Motor lag (mixed with runs without), drops, blackouts, outlier bursts, latency and
+    jitter as per-run schedules, on the experimental path and on the ideal one."""
+    sim = {"duration": 2.5}
+    cases = [Case(base="clelia_mass", sim=sim, seed=70, air=LAG),
+             Case(base="clelia_mass", sim=sim, seed=71, faults=("drops:0.3",)),
+             Case(base="clelia_mass", sim=sim, seed=72, faults=("blackout:1.0:0.06",
+                                                               "outliers:0.5:3:0.4")),
+             Case("ia", base="clelia_mass", sim=sim, seed=73, air=LAG,
+                  faults=("latency:0.02", "jitter:0.002", "outliers:1.2:2:0.3",
+                          "outliers:1.21:1:0.2", "blackout:2.0:0.03")),
+             Case(base="clelia_mass", sim=sim, seed=74)]
+    logs = run_and_compare(cases)
+    assert logs[2].meta["estimator_rejections"]["outlier_position"] > 0
+    assert logs[2].meta["first_fault_s"] == 0.5
+    run_and_compare([Case(sim={"duration": 1.5}, seed=75, air=LAG),
+                     Case("nn_off", sim={"duration": 1.5}, seed=76)])
+
+
+def test_mass_and_rotor_steps_on_the_batch_equal_sequential_runs() -> None:
+    """One schedule of airframe changes (their times are events of the common clock), runs
+    with and without lag and on both paths' settings."""
+    steps = ("mass:0.7:1.15", "motor:1.0:0.4:2:0.8", "motor:1.2:0.5:0:0.9")
+    run_and_compare([Case(base="clelia_mass", sim={"duration": 2.0}, seed=80, faults=steps),
+                     Case("ia", base="clelia_mass", sim={"duration": 2.0}, seed=81,
+                          faults=(*steps, "drops:0.2"), air=LAG)])
+    run_and_compare([Case(sim={"duration": 1.5}, seed=82, faults=steps)])
+
+
 @pytest.mark.parametrize(("change", "field"), [
-    ({"rotors": {"time_constant": 0.02}}, "airframe.rotors.time_constant"),
     ({"wind": {"sample_time": 0.0015}}, "airframe.wind.sample_time"),
-    ("faults", "faults"),
     ("gnn", "controller"),
 ])
 def test_unsupported_configurations_are_refused_by_name(change: Any, field: str) -> None:
     run = Case(air=change if isinstance(change, dict) else {}).batch_run()
-    if change == "faults":
-        run = dataclasses.replace(run, faults=FaultSchedule.parse(["drops:0.5"]))
-    elif change == "gnn":
+    if change == "gnn":
         run = dataclasses.replace(run, kind="gnn", controller=gnn_config(
             scenario("clelia_wind").controller_params))
     with pytest.raises(NotImplementedError, match=field.replace(".", r"\.")):
@@ -322,6 +353,7 @@ def test_unsupported_configurations_are_refused_by_name(change: Any, field: str)
 
 @pytest.mark.parametrize(("air", "sim", "field"), [
     ({"integrator_rate": 500.0}, {}, "airframe.integrator_rate"),
+    ({}, {"faults": ("mass:1.0:1.1",)}, "faults: mass and rotor times"),
     ({}, {"control_rate": 45.0}, "sim.control_rate"),
     ({}, {"sensing": "mocap"}, "sim.sensing"),
     ({"board": {"enabled": True}}, {}, "airframe.board.enabled"),
@@ -329,7 +361,8 @@ def test_unsupported_configurations_are_refused_by_name(change: Any, field: str)
 def test_runs_of_one_batch_share_their_event_times(air: dict[str, Any], sim: dict[str, Any],
                                                    field: str) -> None:
     a = Case().batch_run()
-    b = Case(air=air, sim=sim).batch_run()
+    faults = sim.pop("faults", ())
+    b = Case(air=air, sim=sim, faults=faults).batch_run()
     with pytest.raises(NotImplementedError, match=field.replace(".", r"\.")):
         simulate_batch([a, b])
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 import math
 import os
 import signal
@@ -214,20 +215,30 @@ def test_a_controller_the_batch_refuses_runs_sequentially_and_resumes(
 
 
 def test_batched_and_sequential_runs_share_one_table(tmp_path: Path) -> None:
-    # motor lag is outside the batch: one cell batched, one sequential, same metrics either way
-    assert main(["sweep", "--param", "airframe.rotors.time_constant=0.0,0.005", "--duration",
+    # wind samples off the integrator grid are outside the batch: one cell batched, one
+    # sequential, same metrics either way
+    swept = "airframe.wind.sample_time"
+    assert main(["sweep", "--param", f"{swept}=0.01,0.0015", "--duration",
                  "1", "--scenario", "clelia_wind", *FAST, "--out", str(tmp_path)]) == 0
     rows = read(tmp_path / "results.csv")
-    assert [(r["airframe.rotors.time_constant"], r["engine"]) for r in rows] == [
-        ("0.0", "batch"), ("0.005", "sequential")]
+    assert [(r[swept], r["engine"]) for r in rows] == [("0.01", "batch"),
+                                                        ("0.0015", "sequential")]
     for r in rows:
         # log_every = 10 on the 1 kHz path: the sweep's metrics use every 10th row
         want = _sequential_metrics("clelia_wind", "nn", 0, 1.0, air={
-            "rotors": {"time_constant": float(r["airframe.rotors.time_constant"])}},
-            log_every=10)
+            "wind": {"sample_time": float(r[swept])}}, log_every=10)
         for key in ("ss_mean_err_m", "max_err_m", "saturation_time_s"):
             assert float(r[key]) == pytest.approx(want[key], rel=1e-9, abs=1e-12), key
         assert r["status"] == "completed"
+
+
+def test_a_fault_and_motor_lag_sweep_is_batched(tmp_path: Path) -> None:
+    assert main(["sweep", "--param", "airframe.rotors.time_constant=0.0,0.005", "--duration",
+                 "1", "--scenario", "clelia_mass", "--fault", "blackout:0.5:0.05", *FAST,
+                 "--out", str(tmp_path)]) == 0
+    rows = read(tmp_path / "results.csv")
+    assert [r["engine"] for r in rows] == ["batch", "batch"]
+    assert json.loads((tmp_path / "sweep.json").read_text())["faults"] == ["blackout:0.5:0.05"]
 
 
 def test_a_chunk_below_min_batch_flies_sequentially(tmp_path: Path) -> None:

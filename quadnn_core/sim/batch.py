@@ -132,7 +132,7 @@ from quadnn_core.controllers.nn_adaptive import (
 )
 from quadnn_core.controllers.nn_config import NNControllerConfig
 from quadnn_core.controllers.registry import build_controller
-from quadnn_core.faults import FaultSchedule
+from quadnn_core.faults import FaultSchedule, FrameFaults
 from quadnn_core.ops import ROWS
 from quadnn_core.sensing import MocapSensor
 from quadnn_core.sim.batch_sensing import (
@@ -144,7 +144,7 @@ from quadnn_core.sim.batch_sensing import (
     measure,
 )
 from quadnn_core.sim.log import ExitStatus, SimLog
-from quadnn_core.sim.session import TIME_TOL, board_torque
+from quadnn_core.sim.session import TIME_TOL, EventClock, board_torque
 from quadnn_core.sim.simulate import SimConfig, disturbance_terms, simulate
 from quadnn_core.so3 import orthonormalize, rot_to_quat_c
 from quadnn_core.trajectories import Trajectory
@@ -247,18 +247,27 @@ def check_run(run: BatchRun, i: int = 0) -> None:
     if not isinstance(run.controller, NNControllerConfig):
         raise _unsupported(i, "controller", type(run.controller).__name__,
                            "only the NN controller family (nn, nn_off, ia) is batched")
-    if run.faults is not None and run.faults.faults:
-        raise _unsupported(i, "faults", [f.kind for f in run.faults.faults],
-                           "injected faults are not batched")
     af = run.airframe
-    if af.rotors.time_constant > 0.0:
-        raise _unsupported(i, "airframe.rotors.time_constant", af.rotors.time_constant,
-                           "no motor lag")
     if af.wind.enabled:
         ratio = af.wind.sample_time * af.integrator_rate
         if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-6:
             raise _unsupported(i, "airframe.wind.sample_time", af.wind.sample_time,
                                "wind samples must start on integrator steps")
+
+
+def _faults(run: BatchRun) -> FaultSchedule:
+    return run.faults or FaultSchedule()
+
+
+def _rows_padded(per_run: Sequence[FrameFaults]) -> FrameFaults:
+    """Every run's frame faults as rows, padded with windows that never act."""
+    pad = (math.inf, math.inf, math.inf, 0.0, 0.0)
+    cols = []
+    for i, name in enumerate(FrameFaults._fields):
+        k = max(len(getattr(f, name)) for f in per_run)
+        cols.append(tuple(np.array([getattr(f, name)[j] if j < len(getattr(f, name)) else pad[i]
+                                    for f in per_run]) for j in range(k)))
+    return FrameFaults._make(cols)
 
 
 def _nn(run: BatchRun) -> NNControllerConfig:
@@ -277,7 +286,8 @@ def schedule_key(run: BatchRun) -> tuple[tuple[str, object], ...]:
             ("sim.sensing", s.sensing),
             ("sim.mocap.rate", s.mocap.rate if mocap else None),
             ("airframe.board.enabled", af.board.enabled),
-            ("airframe.board.rate", af.board.rate if af.board.enabled else None))
+            ("airframe.board.rate", af.board.rate if af.board.enabled else None),
+            ("faults: mass and rotor times", tuple(_faults(run).airframe_change_times())))
 
 
 # -- per-run arrays (batch on the last axis) ---------------------------------------------------
@@ -560,14 +570,15 @@ class _Batch:
         # the session's clock (VehicleSession), the same for every run of the batch
         self.t = 0.0  # session time
         self.t_air = 0.0  # the airframe's own clock (AirframeState.t)
-        self.k_int = 0
         board = r0.airframe.board
-        self.board_on = board.enabled
-        self.board_period = 1.0 / board.rate if board.enabled else math.inf
-        self.k_board = 0
         self.mocap = r0.sim.sensing == "mocap"
-        self.sensor = MocapSensor(r0.sim.mocap)  # frame times only (the rate is shared)
-        self.next_frame = self.sensor.next_frame_time(0.0) if self.mocap else math.inf
+        # the clock of VehicleSession (schedule_key: the same event times for every run)
+        self.clock = EventClock(0.0, h, board.rate if board.enabled else None,
+                                MocapSensor(r0.sim.mocap) if self.mocap else None,
+                                _faults(r0).airframe_change_times())
+        self.runs = runs
+        ff = [FrameFaults.of(_faults(r)) for r in runs]
+        self.frame_faults = _rows_padded(ff) if any(f.bo_t0 or f.burst_t0 for f in ff) else None
         self.frame_no = 0  # frames captured so far
         P, self.F = _build_params(runs, self.ctrl_period)
         self.P = P
@@ -621,7 +632,7 @@ class _Batch:
                 self._refill(b)
         # mocap frames, queue and estimator (batch_sensing)
         if self.mocap:
-            self.SP = SensingParams.build([r.sim.mocap for r in runs],
+            self.SP = SensingParams.build([_faults(r).mocap_params(r.sim.mocap) for r in runs],
                                           [r.sim.estimator for r in runs])
             frames = max(math.ceil(r.sim.duration * r0.sim.mocap.rate) + 2 for r in runs)
             self.draws = SensorDraws(sensor_rng, min(_FRAME_BLOCK, frames))
@@ -720,6 +731,8 @@ class _Batch:
             self.Q = _take(self.Q, keep)
             self.E = _take(self.E, keep)
             self.draws.keep(keep)
+        if self.frame_faults is not None:
+            self.frame_faults = _take(self.frame_faults, keep)
         self.cols = self.S.orig
         self.alloc = self.k1 = None
         if self.live is not None:
@@ -765,7 +778,7 @@ class _Batch:
                 setattr(lg, name, arr)
             lg.status, lg.message, lg.controller = self.status[b], self.message[b], self.names[b]
             lg.meta.update(self.meta[b])
-            lg.meta["first_fault_s"] = FaultSchedule().first_time()  # as simulate(): no faults
+            lg.meta["first_fault_s"] = _faults(self.runs[b]).first_time()
             logs.append(lg)
         return logs
 
@@ -813,34 +826,47 @@ class _Batch:
     def _advance_to(self, target: float) -> None:
         """``VehicleSession.advance_to`` for every run: integrate from event to event."""
         self._events()
-        h, tol = self.h, TIME_TOL
-        while self.t < target - tol:
-            g = (self.k_int + 1) * h
-            kb = self.k_board * self.board_period if self.board_on else math.inf
-            t_next = min(g, self.next_frame, kb, target)
-            if t_next - g > -tol:
-                self.k_int += 1
-            self._step(t_next)
+        while self.t < target - TIME_TOL:
+            self._step(self.clock.next_time(self.t, target))
             self._events()
 
     def _events(self) -> None:
-        """``VehicleSession._events_at_now``: mocap frames and the board tick due now."""
-        if self.mocap:
-            while self.next_frame <= self.t + TIME_TOL:
-                tf = self.next_frame
-                self._measure(tf)
-                self.next_frame = self.sensor.frame_after(tf)
-        if self.board_on and self.k_board * self.board_period <= self.t + TIME_TOL:
+        """``VehicleSession._events_at_now``: airframe changes, mocap frames, board tick."""
+        c, t = self.clock, self.t
+        while c.change_due(t):
+            self._rebuild_airframes(t)
+        while (tf := c.frame_due(t)) is not None:
+            self._measure(tf)
+        if c.board_due(t):
             P, S = self.P, self.S
             S.tb = np.array(board_torque(P.bD, P.b_lim, S.y[15:18], ROWS))
-            self.k_board += 1
             self.alloc = self.k1 = None
+
+    def _rebuild_airframes(self, t: float) -> None:
+        """``VehicleSession._rebuild_airframe``: the mass and rotor faults in force at ``t``."""
+        P = self.P
+        rcs, effs = [], []
+        for b in self.S.orig.tolist():
+            run = self.runs[b]
+            faults = run.faults or FaultSchedule()
+            af = run.airframe
+            af = dataclasses.replace(af, mass=af.mass * faults.mass_factor(t), rotors=(
+                dataclasses.replace(af.rotors, efficiency=faults.rotor_efficiency(t))))
+            rcs.append(rhs_constants(af)[0])
+            effs.append(af.rotors.efficiency)
+        self.P = dataclasses.replace(P, rc=_rows(rcs), eff=np.array(effs).T.copy())
+        self.rhs = make_rhs(self.P.rc, self.F, ROWS)
+        self.eff_any = bool((self.P.eff != 1.0).any())
+        self.alloc = self.k1 = None
 
     def _measure(self, tf: float) -> None:
         """Capture frame ``frame_no`` at ``tf`` for every run and queue it."""
         y = self.S.y
         delivered, stamp, avail, p_m, R_m = measure(self.SP, tf, y[0:3], y[6:15],
                                                     self.draws.next())
+        if self.frame_faults is not None:
+            delivered, dx, self.frame_faults = self.frame_faults.apply(tf, delivered, ROWS)
+            p_m[0] += dx
         f = self.frame_no
         Q = self.Q
         first = int(Q.head.min())

@@ -11,13 +11,14 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections import deque
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from quadnn_core.airframe import Airframe, AirframeState, StepInfo
-from quadnn_core.faults import FaultSchedule
+from quadnn_core.faults import FaultSchedule, FrameFaults
 from quadnn_core.ops import SCALAR, Comps, Ops
 from quadnn_core.sensing import MocapSensor, PoseSample
 from quadnn_core.types import Command
@@ -33,6 +34,54 @@ def board_torque(D: Comps, limit: Any, Om: Comps, ns: Ops = SCALAR
     mn, mx = ns.minimum, ns.maximum
     return (-D[0] * mn(mx(Om[0], -limit), limit), -D[1] * mn(mx(Om[1], -limit), limit),
             -D[2] * mn(mx(Om[2], -limit), limit))
+
+
+class EventClock:
+    """When the next event falls: integrator grid ``k h``, mocap frames, board ticks ``k /
+    rate``, airframe changes. Shared by :class:`VehicleSession` and the batch (whose runs share
+    one clock); every time is an exact multiple or a given instant, never an accumulated sum.
+    """
+
+    def __init__(self, t0: float, h: float, board_rate: float | None,
+                 frames: MocapSensor | None, changes: Sequence[float] = ()) -> None:
+        self.h = h
+        self.k_int = round(t0 / h)
+        self.board_period = 1.0 / board_rate if board_rate else math.inf
+        self.k_board = 0
+        self.frames = frames
+        self.next_frame = frames.next_frame_time(t0) if frames is not None else math.inf
+        self.changes = sorted(t for t in changes if t > t0 + TIME_TOL)
+
+    def next_time(self, t: float, target: float) -> float:
+        """The next event after ``t`` (s), at most ``target``; steps on along the grid."""
+        g = (self.k_int + 1) * self.h
+        kb = self.k_board * self.board_period if self.board_period < math.inf else math.inf
+        t_next = min(g, self.next_frame, kb, target, self.changes[0] if self.changes else math.inf)
+        if t_next - g > -TIME_TOL:
+            self.k_int += 1
+        return t_next
+
+    def change_due(self, t: float) -> bool:
+        """Whether an airframe change falls at ``t`` (taken)."""
+        if self.changes and self.changes[0] <= t + TIME_TOL:
+            self.changes.pop(0)
+            return True
+        return False
+
+    def frame_due(self, t: float) -> float | None:
+        """The capture time of a frame due at ``t`` (taken), else None."""
+        tf = self.next_frame
+        if self.frames is None or tf > t + TIME_TOL:
+            return None
+        self.next_frame = self.frames.frame_after(tf)
+        return tf
+
+    def board_due(self, t: float) -> bool:
+        """Whether a flight-board tick falls at ``t`` (taken)."""
+        if self.board_period < math.inf and self.k_board * self.board_period <= t + TIME_TOL:
+            self.k_board += 1
+            return True
+        return False
 
 
 class VehicleSession:
@@ -55,24 +104,20 @@ class VehicleSession:
         self.airframe = airframe
         self._base_params = airframe.params
         self.faults = faults or FaultSchedule()
-        self._changes = [t for t in self.faults.airframe_change_times()
-                         if t > initial_state.t + TIME_TOL]
-        self._bursts = [[f.t0, f.count, f.value] for f in self.faults.outlier_bursts()]
+        self._frame_faults = FrameFaults.of(self.faults)
         self.state = initial_state
         self.t = float(initial_state.t)
         self.wind_rng, self.sensor_rng = rng.spawn(2)
         self.mocap = mocap
         p = airframe.params
         self.h = 1.0 / p.integrator_rate
-        self._k_int = round(self.t / self.h)
         b = p.board
         self._board = b
-        self._board_period = 1.0 / b.rate if b.enabled else math.inf
-        self._k_board = 0
+        self.clock = EventClock(self.t, self.h, b.rate if b.enabled else None, mocap,
+                                self.faults.airframe_change_times())
         self.tau_board = np.zeros(3)
         self._board_torque = False  # tau_board has a non-zero component
         self.command = Command(0.0, np.zeros(3))
-        self.next_frame = mocap.next_frame_time(self.t) if mocap is not None else math.inf
         self.pending: deque[PoseSample] = deque()
         self.saturated = False
         self.last_info: StepInfo | None = None
@@ -83,28 +128,28 @@ class VehicleSession:
             return self.command
         return Command(self.command.T, self.command.tau + self.tau_board)
 
+    @property
+    def next_frame(self) -> float:
+        """Capture time of the next mocap frame, s (inf without mocap)."""
+        return self.clock.next_frame
+
     def _events_at_now(self) -> None:
-        tol = TIME_TOL
-        while self._changes and self._changes[0] <= self.t + tol:
-            self._changes.pop(0)
+        c, t = self.clock, self.t
+        while c.change_due(t):
             self._rebuild_airframe()
         if self.mocap is not None:
-            while self.next_frame <= self.t + tol:
-                tf = self.next_frame
+            while (tf := c.frame_due(t)) is not None:
                 s = self.mocap.measure(tf, self.state.p, self.state.R, self.sensor_rng)
-                if s is not None and not self.faults.frame_blocked(tf):
-                    for burst in self._bursts:
-                        if burst[1] > 0 and tf >= burst[0] - tol:
-                            burst[1] -= 1
-                            s = dataclasses.replace(s, p=s.p + np.array([burst[2], 0.0, 0.0]))
+                ok, dx, self._frame_faults = self._frame_faults.apply(tf, s is not None)
+                if s is not None and ok:
+                    if dx:
+                        s = dataclasses.replace(s, p=s.p + np.array([dx, 0.0, 0.0]))
                     self.pending.append(s)
-                self.next_frame = self.mocap.frame_after(tf)
-        b = self._board
-        if b.enabled and self._k_board * self._board_period <= self.t + tol:
+        if c.board_due(t):
+            b = self._board
             self.tau_board = np.array(board_torque(b.rate_damping, b.rate_limit,
                                                    self.state.Omega.tolist()))
             self._board_torque = bool(self.tau_board.any())
-            self._k_board += 1
 
     def _rebuild_airframe(self) -> None:
         """Apply the mass and rotor faults in force now to the true airframe."""
@@ -125,11 +170,7 @@ class VehicleSession:
         """
         self._events_at_now()
         while self.t < t_target - TIME_TOL:
-            t_next = min((self._k_int + 1) * self.h, self.next_frame,
-                         self._k_board * self._board_period, t_target,
-                         self._changes[0] if self._changes else math.inf)
-            if t_next - (self._k_int + 1) * self.h > -TIME_TOL:
-                self._k_int += 1
+            t_next = self.clock.next_time(self.t, t_target)
             self.state, info = self.airframe.step(self.state, self.applied_command(),
                                                   t_next - self.t, self.wind_rng)
             self.last_info = info
