@@ -10,8 +10,9 @@ the reason. The feasible runs that the batched simulator covers
 each chunk is one :func:`~quadnn_core.sim.batch.simulate_batch` call (``--fault`` injects a
 fault schedule into every run). Every other run (e.g. ``--controller gnn``) is flown by the
 sequential ``simulate()`` (:func:`~quadnn_core.sim.batch.simulate_run`), one run per chunk.
-Chunks run in local worker processes (``--workers``) or on a Dask cluster (``--scheduler
-tcp://HOST:PORT``); the column ``engine`` says which simulator flew each run (``batch`` | ``sequential``; a batched run whose
+Chunks run in local worker processes (``--workers``) or on a Dask cluster
+(``--scheduler tcp://HOST:PORT``); the column ``engine`` says which simulator flew each run
+(``batch`` | ``sequential``; a batched run whose
 failsafe left NOMINAL is re-flown by ``simulate()`` and says ``sequential``).
 
 Files in ``--out DIR``:
