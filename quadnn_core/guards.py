@@ -32,7 +32,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -41,6 +41,7 @@ from quadnn_core.airframe.params import RotorParams
 from quadnn_core.config import param
 from quadnn_core.controllers.base import Controller
 from quadnn_core.failsafe import FailsafeParams
+from quadnn_core.ops import SCALAR, Comps, Ops
 from quadnn_core.types import Command, ReferenceSample, VehicleState
 
 FloatArray = NDArray[np.float64]
@@ -128,6 +129,16 @@ def first_nonfinite(cmd: Command) -> str:
 _UNCLAMPED = (False, False, False)
 
 
+def clamp_wrench(T: Any, t0: Any, t1: Any, t2: Any, T_max: Any, tau_max: Comps,
+                 ns: Ops = SCALAR) -> tuple[Any, Any, Any, Any]:
+    """The box of :class:`OutputLimits`: ``T`` (N) in ``[0, T_max]``, ``|tau_i| <= tau_max_i``
+    (N m); floats or rows."""
+    mn, mx = ns.minimum, ns.maximum
+    l0, l1, l2 = tau_max
+    return (mn(mx(T, 0.0), T_max), mn(mx(t0, -l0), l0), mn(mx(t1, -l1), l1),
+            mn(mx(t2, -l2), l2))
+
+
 def guard_command(cmd: Command, limits: OutputLimits, substitute: Command | None = None,
                   substitute_name: str = "substitute") -> GuardedCommand:
     """Clamp ``cmd`` to ``limits``, or replace it if it is not finite.
@@ -152,9 +163,7 @@ def guard_command(cmd: Command, limits: OutputLimits, substitute: Command | None
     T, tau = _as_parts(cmd)
     t0, t1, t2 = tau.tolist()  # on Python floats: this runs once per tick, at up to 1 kHz
     if math.isfinite(T) and math.isfinite(t0) and math.isfinite(t1) and math.isfinite(t2):
-        T_c = min(max(T, 0.0), limits.thrust_max)
-        l0, l1, l2 = limits.torque_max
-        c0, c1, c2 = min(max(t0, -l0), l0), min(max(t1, -l1), l1), min(max(t2, -l2), l2)
+        T_c, c0, c1, c2 = clamp_wrench(T, t0, t1, t2, limits.thrust_max, limits.torque_max)
         if T_c == T and c0 == t0 and c1 == t1 and c2 == t2:  # the common case: passed on
             return GuardedCommand(cmd if type(cmd.T) is float else Command(T, tau), False,
                                   _UNCLAMPED, "", "")

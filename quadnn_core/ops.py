@@ -33,16 +33,8 @@ def _stack_list(xs: list[Any]) -> list[Any]:
 
 
 def _stack_rows(xs: list[Any]) -> Any:
-    """``(len(xs), B)`` array of rows (a float entry is broadcast)."""
-    n = 0
-    for x in xs:
-        if isinstance(x, np.ndarray):
-            n = x.shape[-1]
-            break
-    out = np.empty((len(xs), n))
-    for i, x in enumerate(xs):
-        out[i] = x
-    return out
+    """``(len(xs), B)`` array of equally shaped rows."""
+    return np.array(xs)
 
 
 _TWO_PI = 2.0 * math.pi
@@ -102,3 +94,12 @@ ROWS = Ops(False, np.where, np.maximum, np.minimum, np.abs, np.sqrt, np.tanh, np
            np.cos, np.arccos, np.arctan2, np.isfinite, np.isnan,
            lambda c: bool(np.any(c)), lambda c: bool(np.all(c)), _stack_rows, _max_abs_rows,
            _wrap_pi_rows)
+
+
+def rows_of(per_run: Sequence[Any]) -> Any:
+    """Per-run constants (floats, tuples, NamedTuples of them) as the same of ``(B,)`` rows."""
+    first = per_run[0]
+    if isinstance(first, tuple):
+        cols = [rows_of([r[i] for r in per_run]) for i in range(len(first))]
+        return first._make(cols) if hasattr(first, "_fields") else tuple(cols)  # type: ignore
+    return np.array(per_run)

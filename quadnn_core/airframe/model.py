@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 
 from quadnn_core.airframe.aero import aero_wrench
 from quadnn_core.airframe.ground import ground_effect_z
-from quadnn_core.airframe.params import MAX_LAG_STEP_RATIO, AirframeParams
+from quadnn_core.airframe.params import MAX_LAG_STEP_RATIO, AirframeParams, WindParams
 from quadnn_core.airframe.rotors import RotorAllocation, allocate
 from quadnn_core.airframe.wind import noise_std, wind_force
 from quadnn_core.ops import SCALAR, Comps, Ops
@@ -188,6 +188,7 @@ def make_rhs(c: RhsConstants, f: RhsFlags, ns: Ops = SCALAR) -> _Rhs:
     ``y`` follows the ``_P.._TR`` layout (25 values); ``u = (T_c1..T_c4 / time_constant,
     c_w1..c_w3)`` with ``c_w = rate ⊙ (mean + gain ⊙ w_d)`` holds the step's constant inputs.
     Returns the 25 derivatives as a list (``ns.stack`` makes the engine's array of it).
+    Built for rows, the constants' rows fix ``B``.
     """
     inv_m, mg = c.inv_m, c.mg
     ij1, ij2, ij3 = c.ij
@@ -202,6 +203,7 @@ def make_rhs(c: RhsConstants, f: RhsFlags, ns: Ops = SCALAR) -> _Rhs:
     ground_on, printed = f.ground, f.printed
     c_g, z0, h_min, cg4, cg4_z0, bounded = c.c_g, c.z0, c.h_min, c.cg4, c.cg4_z0, c.bounded
     where, mx, absf, any_, scalar = ns.where, ns.maximum, ns.abs, ns.any, ns.scalar
+    zero = 0.0 * inv_m  # 0.0, or a row of zeros: every entry of the result has the same shape
 
     def rhs(y: Comps, u: Comps) -> list[Any]:
         (_, _, pz, vx, vy, vz, r00, r01, r02, r10, r11, r12, r20, r21, r22,
@@ -252,7 +254,7 @@ def make_rhs(c: RhsConstants, f: RhsFlags, ns: Ops = SCALAR) -> _Rhs:
             dwy = u[5] - ry * wy
             dwz = u[6] - rz * wz
         else:
-            dwx = dwy = dwz = 0.0
+            dwx = dwy = dwz = zero
         if ground_on:
             h = -pz
             near = h < z0  # max(h, h_min) < z0 only if h < z0: most steps stop here
@@ -272,7 +274,7 @@ def make_rhs(c: RhsConstants, f: RhsFlags, ns: Ops = SCALAR) -> _Rhs:
             dT3 = u[2] - inv_tau * T3
             dT4 = u[3] - inv_tau * T4
         else:
-            dT1 = dT2 = dT3 = dT4 = 0.0
+            dT1 = dT2 = dT3 = dT4 = zero
         return [
             vx, vy, vz,
             fx * inv_m, fy * inv_m, fz * inv_m,
@@ -362,12 +364,33 @@ def floor_contact(floor: Any, pz: Any, vz: Any, ns: Ops = SCALAR) -> tuple[Any, 
     return pz, vz
 
 
-def wind_input(wd: Comps, fan: Any, rm: Comps, rg: Comps,
-               frm: Comps, frg: Comps, ns: Ops = SCALAR) -> list[Any]:
+class WindConstants(NamedTuple):
+    """``rate ⊙ mean``, ``rate ⊙ gain``, the same while the fan blows (Sec. V-F), its window."""
+
+    rm: tuple[Any, Any, Any]
+    rg: tuple[Any, Any, Any]
+    frm: tuple[Any, Any, Any]
+    frg: tuple[Any, Any, Any]
+    fan_on: Any  # s
+    fan_off: Any
+
+    @staticmethod
+    def of(w: WindParams) -> WindConstants:
+        def t3(x: Any) -> tuple[Any, Any, Any]:
+            return (x[0], x[1], x[2])
+
+        return WindConstants(
+            t3([r * mu for r, mu in zip(w.rate, w.mean, strict=True)]),
+            t3([r * g for r, g in zip(w.rate, w.gain, strict=True)]),
+            t3([r * (mu + f) for r, mu, f in zip(w.rate, w.mean, w.fan_mean, strict=True)]),
+            t3([r * g for r, g in zip(w.rate, w.fan_gain, strict=True)]), w.fan_on, w.fan_off)
+
+
+def wind_input(wd: Comps, fan: Any, w: WindConstants, ns: Ops = SCALAR) -> list[Any]:
     """``c_w = rate ⊙ (mean + gain ⊙ w_d)`` (Sec. V-B), with the fan's mean and gain while
-    ``fan`` (Sec. V-F); ``rm = rate ⊙ mean``, ``rg = rate ⊙ gain``, ``frm``, ``frg`` the fan's."""
-    m, g = (frm, frg) if fan is True else (rm, rg) if fan is False else (
-        ns.where(fan, frm, rm), ns.where(fan, frg, rg))
+    ``fan`` (a bool or a row)."""
+    m, g = (w.frm, w.frg) if fan is True else (w.rm, w.rg) if fan is False else (
+        ns.where(fan, w.frm, w.rm), ns.where(fan, w.frg, w.rg))
     return [m[0] + g[0] * wd[0], m[1] + g[1] * wd[1], m[2] + g[2] * wd[2]]
 
 
@@ -392,12 +415,7 @@ class Airframe:
         self._wind_on = p.wind.enabled
         self._wind_Ts = p.wind.sample_time
         self._wind_std = noise_std(p.wind)
-        self._wind_rm = [r * mu for r, mu in zip(p.wind.rate, p.wind.mean, strict=True)]
-        self._wind_rg = [r * g for r, g in zip(p.wind.rate, p.wind.gain, strict=True)]
-        # While the fan blows (Sec. V-F) the mean wind and the gust gain change.
-        self._fan_rm = [r * (mu + f) for r, mu, f in zip(p.wind.rate, p.wind.mean,
-                                                          p.wind.fan_mean, strict=True)]
-        self._fan_rg = [r * g for r, g in zip(p.wind.rate, p.wind.fan_gain, strict=True)]
+        self._wind_c = WindConstants.of(p.wind)
         self._fan_window = (p.wind.fan_on, p.wind.fan_off)
         self._floor = p.floor
 
@@ -464,8 +482,7 @@ class Airframe:
         it = self._inv_tau
         on, off = self._fan_window
         return [T_c[0] * it, T_c[1] * it, T_c[2] * it, T_c[3] * it, *wind_input(
-            w_d, on - _TIME_TOL <= t < off - _TIME_TOL, self._wind_rm, self._wind_rg,
-            self._fan_rm, self._fan_rg)]
+            w_d, on - _TIME_TOL <= t < off - _TIME_TOL, self._wind_c)]
 
     def _command(self, cmd: Command) -> tuple[tuple[float, float, float, float], bool]:
         tau = cmd.tau

@@ -1,89 +1,27 @@
 """Batched closed loop: B runs of :func:`~quadnn_core.sim.simulate` advanced together.
 
-:func:`simulate_batch` flies B independent runs (own airframe, gains, network, adaptation,
-controller model, trajectory, duration, initial state, divergence threshold, mocap noise and
-faults, estimator limits and random stream) in one process, one vectorised step for all of
-them per integrator step, and returns for every run the :class:`~quadnn_core.sim.log.SimLog`
-that ``simulate()`` returns for it, equal to rounding (``test/test_batch_sim.py`` holds the two
-within 1e-9 in every logged array; they agree to ~1e-13 over 60 s).
+:func:`simulate_batch` flies B independent runs (airframe, gains, network, model, trajectory,
+duration, initial state, sensing, motor lag, faults, random stream: each its own) and returns
+for each the :class:`~quadnn_core.sim.log.SimLog` ``simulate()`` returns, equal to rounding
+(``test/test_batch_sim.py``: 1e-9 in every logged array). Every numerical model is the
+sequential code's kernel on ``(B,)`` rows (:mod:`quadnn_core.ops`; the list is in the README);
+this module is the driver: constants as rows, the frame queue, draws taken ahead, ending runs,
+logs. Scope and refusals: :func:`check_run`; a run whose failsafe leaves NOMINAL or whose law
+commands a non-finite value is re-flown by ``simulate()`` (``meta[RERUN_KEY]``). The runs of a
+batch share :func:`schedule_key`, which fixes the common event times.
 
-Scope: both paths of the paper, with the NN adaptive controller of
-:mod:`quadnn_core.controllers.nn_adaptive` (``nn``, ``nn_off`` and the constant-neuron ``ia``
-variant, mixed freely in one batch, any ``n``, ``sigma``, ``h``):
+One different algorithm for the same law, batch only: the collinear-centre network in
+O(N^2) per run. ``W_i(nu) = E g_i exp(L x_i)`` with ``x_i = Delta_i``, ``g_i = exp(-Delta_i^2
+|c|^2/sigma^2)``, ``L = 2 (c . nu)/sigma^2``, ``E = exp(-|nu|^2/sigma^2)``; each update adds a
+multiple of ``W`` to a row of ``theta_hat^T`` (:func:`theta_update` only rescales), so a row
+stays ``theta_r = g * sum_l C_lr x^l`` and the batch carries ``C`` (N, 3, B)::
 
-- the simulation path (Fig. 3, ``clelia_wind``): true state to the controller at every
-  integrator step;
-- the experimental path (``clelia_mass``, ``fan_hover``, ``ground_effect``): commands at
-  ``sim.control_rate`` (45 Hz) held between updates, mocap poses (:mod:`quadnn_core.sensing`:
-  frames at ``mocap.rate``, noise, latency, jitter, dropouts, outliers) queued until they
-  arrive and differenced by the estimator (:mod:`quadnn_core.estimation`, every rejection code),
-  the flight board's rate loop (``airframe.board``, sampled at ``board.rate``), the
-  controller's own model (mass and inertia errors), the stale-pose failsafe.
+    theta_r . W = E sum_l C_lr G_l,  G_l = sum_m mu_{l+m} L^m / m!,  mu_k = sum_i g_i^2 x_i^k
+    W . W = E^2 sum_m G_m L^m / m!,  theta_r <- a_r theta_r + b_r W  is  C_r <- a_r C_r + b_r E e
 
-The failsafe's HOLD and DISARMED modes are not batched: a run whose newest accepted pose grows
-older than ``failsafe.stale_timeout`` (or ``disarm_timeout``) leaves the batch there and is
-flown from the start by ``simulate()`` (:func:`simulate_run`); its log is that log, marked
-``meta[RERUN_KEY]``. Refused with :class:`NotImplementedError` naming the field
-(:func:`check_run`; use :func:`simulate_run`): other controllers (``gnn``), injected faults
-(``simulate(faults=...)``; a constant rotor ``efficiency`` is fine), motor lag, wind samples off
-the integrator grid. All runs of a batch share the settings of :func:`schedule_key` (integrator,
-controller, mocap and board rates, sensing), which fix the common event times.
-
-How
----
-- **Layout.** Batch on the last axis: the airframe state is ``(21, B)`` (``p, v, R, Omega,
-  v_w``; the rotor thrusts are the held, clipped command without lag), so every component is a
-  contiguous ``(B,)`` row and each scalar expression of :mod:`quadnn_core.airframe.model` and of
-  the controller is evaluated in the same order on rows. The rotor-dependent terms of the
-  derivative are computed once per step (the thrusts are constant over the RK4 stages).
-- **Network in O(N^2) per run (N ~ 24) instead of passes over the (3, n) weights.** With
-  collinear centres
-  ``W_i(nu) = E g_i exp(L x_i)``: ``x_i = Delta_i``, ``g_i = exp(-Delta_i^2 |c|^2/sigma^2)``,
-  ``L = 2 (c . nu)/sigma^2``, ``E = exp(-|nu|^2/sigma^2)``. Every adaptive update adds a
-  multiple of ``W`` to a row of ``theta_hat^T`` (the projection and the guard only rescale), so
-  each row stays ``theta_r = g * sum_l C_lr x^l`` and we carry the coefficients ``C`` (N, 3, B)
-  instead of the (3, n) weights. With ``exp(L x) = sum_{l<N} (L x)^l / l! + R_N``::
-
-      theta_r . W = E sum_l C_lr G_l,  G_l = sum_m mu_{l+m} L^m / m!,  mu_k = sum_i g_i^2 x_i^k
-      W . W = E^2 sum_m G_m L^m / m!,  theta_r <- a_r theta_r + b_r W  is  C_r <- a_r C_r + b_r E e
-
-  (``e_m = L^m / m!``) and ``||theta_r||^2`` follows from the identity the scalar update uses
-  for its guard. ``E g_i exp(|L x_i|) <= 1`` (Cauchy-Schwarz), so the truncation moves any
-  ``W_i`` by at most ``|L|^N / N! * min(1, E e^|L|)``; ``N`` is raised (never lowered: the
-  coefficients keep their history) whenever that bound would exceed :data:`TRUNCATION_TOL`.
-  Typical flight needs ``N ~ 22`` (``|L| <= 1.5`` on ``clelia_wind``). The IA variant is the
-  same machinery with ``E = 1, L = 0, mu = (1, 0, ...)``, i.e. ``W = [1]``.
-- **Events.** The clock of :class:`~quadnn_core.sim.session.VehicleSession` (integrator grid,
-  mocap frame times, board ticks, controller ticks; the same float arithmetic) is shared by the
-  batch, so every run integrates from event to event over the same steps as its sequential
-  run. Each step allocates the held command plus the board torque to the rotors, then RK4.
-  A run whose duration falls before the next tick only counts the steps ``simulate()`` takes
-  before its end (``saturated`` / ``T_applied`` of its last row).
-- **Mocap and estimator** (:mod:`quadnn_core.sim.batch_sensing`): every frame is measured for
-  all runs at once; frames wait in a per-run queue (a ring over the common frame numbers)
-  until they arrive and are handed over in capture order, as the sequential deque pops them;
-  the finite differences, gates and resets run on rows with masks.
-- **Randomness.** Each run's generator spawns ``(wind, sensor)`` exactly like
-  :class:`~quadnn_core.sim.session.VehicleSession`; the wind noise is drawn from the wind child
-  in blocks (``Generator.standard_normal`` fills sequentially, so a block of k x 3 equals k
-  draws of 3) and consumed at the same wind-sample boundaries as the airframe. The sensor's
-  ``random(2)`` + ``standard_normal(11)`` per frame do not depend on the flight and are taken
-  ahead with the same calls in the same order, so each run consumes its stream as
-  ``MocapSensor.measure`` does.
-- **Ending runs.** A run that completes, diverges or goes non-finite is finalised with the
-  status and message ``simulate()`` gives it and removed from the arrays; the others go on.
-  (Where the scalar code would raise an arithmetic error on a state near the float limit, the
-  batch reports ``NONFINITE`` instead.)
-- **Logs.** One ``(rows, B, width)`` array per field, a contiguous row written per controller
-  tick, split into contiguous per-run arrays at the end. Memory is that of B ``simulate()``
-  logs (~370 B per run and row: 22 MB for 60 s at 1 kHz, 1 MB at 45 Hz); ``log_every`` thins
-  the rows.
-
-Floating point differs from the scalar code in summation order (BLAS dots, the series), libm
-vs numpy ``exp``/``tanh``/``sin``, and ``sqrt`` of sums where the scalar estimator uses
-``math.hypot`` / ``np.linalg.norm``; the logged states agree to ~1e-13 over 60 s on both paths.
-Speed: per step the batch pays numpy's per-call overhead (~300 array operations), so it only
-beats ``simulate()`` from about 5 runs up (``bench/bench_batch.py``).
+(``e_m = L^m / m!``); ``N`` grows whenever the truncation bound ``|L|^N / N! min(1, E e^|L|)``
+on any ``W_i`` would exceed :data:`TRUNCATION_TOL`. IA: ``E = 1, L = 0, mu = (1, 0, ...)``. The
+equivalence tests hold its ``d_hat`` and weight norms to the sequential law's weights.
 """
 
 from __future__ import annotations
@@ -103,6 +41,7 @@ from quadnn_core.airframe.model import (
     _ORTHO_NEWTON_MAX,
     RhsConstants,
     RhsFlags,
+    WindConstants,
     floor_contact,
     make_rhs,
     newton_orthonormalize,
@@ -133,7 +72,8 @@ from quadnn_core.controllers.nn_adaptive import (
 from quadnn_core.controllers.nn_config import NNControllerConfig
 from quadnn_core.controllers.registry import build_controller
 from quadnn_core.faults import FaultSchedule, FrameFaults
-from quadnn_core.ops import ROWS
+from quadnn_core.guards import clamp_wrench
+from quadnn_core.ops import ROWS, rows_of
 from quadnn_core.sensing import MocapSensor
 from quadnn_core.sim.batch_sensing import (
     EstimatorRows,
@@ -305,24 +245,12 @@ def _take(obj: Any, idx: IntArray) -> Any:
     return obj
 
 
-def _rows(per_run: Sequence[Any]) -> Any:
-    """The per-run constants ``per_run`` (floats, tuples, NamedTuples) as ``(B,)`` rows."""
-    first = per_run[0]
-    if isinstance(first, tuple):
-        cols = [_rows([r[i] for r in per_run]) for i in range(len(first))]
-        return first._make(cols) if hasattr(first, "_fields") else tuple(cols)  # type: ignore
-    return np.array(per_run)
-
-
 def _flags(flags: Sequence[RhsFlags], signed: Sequence[bool]) -> RhsFlags:
     """What any run of the batch needs evaluated (per-run zero constants do the rest)."""
-    wind = [f.wind for f in flags]
-    s_on = [s for s, w in zip(signed, wind, strict=True) if w]
-    return RhsFlags(
-        aero=any(f.aero for f in flags), wind=any(wind),
-        wind_air=any(f.wind_air for f in flags), signed_all=all(s_on) and bool(s_on),
-        signed_mixed=any(s_on) and not all(s_on), ground=any(f.ground for f in flags),
-        printed=any(f.printed for f in flags), lag=any(f.lag for f in flags))
+    f = RhsFlags._make(any(col) for col in zip(*flags, strict=True))
+    s_on = [s for s, r in zip(signed, flags, strict=True) if r.wind]
+    return f._replace(signed_all=all(s_on) and bool(s_on),
+                      signed_mixed=f.signed_all and not all(s_on))
 
 
 @dataclass(frozen=True)
@@ -340,16 +268,10 @@ class _Params:
     eff: FloatArray  # (4, B) rotor efficiency (a motor fault), applied after clipping
     bD: FloatArray  # (3, B) flight-board rate damping (zero without a board)
     b_lim: FloatArray  # board gyro rate limit
-    # wind
+    wc: WindConstants  # wind input (wind_input)
     w_on: BoolArray
     Ts: FloatArray
     w_std: FloatArray
-    rm: FloatArray  # (3, B) rate * mean
-    rg: FloatArray  # (3, B) rate * gain
-    frm: FloatArray  # (3, B) while the fan blows
-    frg: FloatArray
-    fan_on: FloatArray
-    fan_off: FloatArray
     # controller
     mass: FloatArray  # nominal
     M: FloatArray  # (4, 3, B) eq. (12) -A^T (A A^T)^-1
@@ -420,13 +342,7 @@ def _build_params(runs: Sequence[BatchRun], h: float) -> tuple[_Params, RhsFlags
         add["w_on"](wi.enabled)
         add["Ts"](wi.sample_time)
         add["w_std"](noise_std(wi))
-        add["rm"]([r * mu for r, mu in zip(wi.rate, wi.mean, strict=True)])
-        add["rg"]([r * g for r, g in zip(wi.rate, wi.gain, strict=True)])
-        add["frm"]([r * (mu + f) for r, mu, f in zip(wi.rate, wi.mean, wi.fan_mean,
-                                                      strict=True)])
-        add["frg"]([r * g for r, g in zip(wi.rate, wi.fan_gain, strict=True)])
-        add["fan_on"](wi.fan_on)
-        add["fan_off"](wi.fan_off)
+        add["wc"](WindConstants.of(wi))
         g = cfg.gains
         add["mass"](cfg.model.mass)
         add["M"](ctl._M)
@@ -453,7 +369,7 @@ def _build_params(runs: Sequence[BatchRun], h: float) -> tuple[_Params, RhsFlags
     arrays: dict[str, Any] = {}
     for name, vals in cols.items():
         if isinstance(vals[0], tuple) and hasattr(vals[0], "_fields"):
-            arrays[name] = _rows(vals)
+            arrays[name] = rows_of(vals)
             continue
         arr = np.array(vals)
         arrays[name] = np.moveaxis(arr, 0, -1).copy() if arr.ndim > 1 else arr
@@ -807,7 +723,7 @@ class _Batch:
                 self.live = np.where(done, self.P.duration, math.inf)
             self._advance_to(t)
             self.live = None
-            self._close_rows(k)
+            self._closerows_of(k)
             if ending.size:
                 self._finish(ending, ExitStatus.COMPLETED, [""] * ending.size)
                 self._compact(np.flatnonzero(t < self.P.duration - TIME_TOL))
@@ -816,7 +732,7 @@ class _Batch:
             k += 1
         return self._logs(self.contiguous)
 
-    def _close_rows(self, k: int) -> None:
+    def _closerows_of(self, k: int) -> None:
         """``_close_row``: what the rotors did in the hold after the previous tick's row."""
         if k and (k - 1) % self.log_every == 0:
             j, c = self.row - 1, self.cols
@@ -854,7 +770,7 @@ class _Batch:
                 dataclasses.replace(af.rotors, efficiency=faults.rotor_efficiency(t))))
             rcs.append(rhs_constants(af)[0])
             effs.append(af.rotors.efficiency)
-        self.P = dataclasses.replace(P, rc=_rows(rcs), eff=np.array(effs).T.copy())
+        self.P = dataclasses.replace(P, rc=rows_of(rcs), eff=np.array(effs).T.copy())
         self.rhs = make_rhs(self.P.rc, self.F, ROWS)
         self.eff_any = bool((self.P.eff != 1.0).any())
         self.alloc = self.k1 = None
@@ -1034,8 +950,8 @@ class _Batch:
                 self.rows[o] = 0
             self._compact(np.flatnonzero(~bad))
             return bool(self.S.orig.size) and self._tick(k, t, again=True)
-        T_c = np.minimum(np.maximum(Tcmd, 0.0), P.T_lim)
-        tau_c = np.minimum(np.maximum(tau, -P.tau_lim), P.tau_lim)
+        T_c, *tc = clamp_wrench(Tcmd, tau[0], tau[1], tau[2], P.T_lim, P.tau_lim, ROWS)
+        tau_c = np.array(tc)
         keep = (T_c == Tcmd) & (tau_c == tau).all(axis=0)  # anti-windup: no update if clamped
         S.n_clamped += ~keep if has is None else ~keep & has
         if has is not None:  # before the first pose: zero thrust, no update
@@ -1082,23 +998,17 @@ class _Batch:
         err = p_t - pd
         err_n = np.sqrt(err[0] * err[0] + err[1] * err[1] + err[2] * err[2])
         if k % self.log_every == 0:
-            j, c, big = self.row, self.cols, self.big
-            big["p"][j, c] = p_t.T
-            big["v"][j, c] = y[3:6].T
-            big["R"][j, c] = y[6:15].T
-            big["Omega"][j, c] = y[15:18].T
-            big["p_d"][j, c] = np.broadcast_to(pd, p_t.shape).T
-            big["v_d"][j, c] = np.broadcast_to(vd, p_t.shape).T
-            big["a_d"][j, c] = np.broadcast_to(ad, p_t.shape).T
-            big["T"][j, c] = Tcmd
-            big["tau"][j, c] = tau.T
+            j, c = self.row, self.cols
             live = 1.0 if has is None else has  # zero diagnostics before the first pose
-            big["d_hat"][j, c] = (dh * live).T
-            big["d_true"][j, c] = d_true.T
-            big["z_p"][j, c] = (zp * live).T
-            big["theta_norms"][j, c] = (np.sqrt(xx_k) * live).T
-            big["psi_norm"][j, c] = np.sqrt(
-                psi_k[0] * psi_k[0] + psi_k[1] * psi_k[1] + psi_k[2] * psi_k[2]) * live
+            psi_n = np.sqrt(psi_k[0] * psi_k[0] + psi_k[1] * psi_k[1] + psi_k[2] * psi_k[2])
+            for name, val in (
+                    ("p", p_t), ("v", y[3:6]), ("R", y[6:15]), ("Omega", y[15:18]),
+                    ("p_d", np.broadcast_to(pd, p_t.shape)), ("T", Tcmd), ("tau", tau),
+                    ("v_d", np.broadcast_to(vd, p_t.shape)), ("d_true", d_true),
+                    ("a_d", np.broadcast_to(ad, p_t.shape)), ("d_hat", dh * live),
+                    ("z_p", zp * live), ("theta_norms", np.sqrt(xx_k) * live),
+                    ("psi_norm", psi_n * live)):
+                self.big[name][j, c] = val.T
             self.big_t[j] = t
             self.row = j + 1
         # ---------------- divergence (simulate() breaks after logging the row) ----------
@@ -1135,9 +1045,9 @@ class _Batch:
             for b in due[S.w_cnt[due] >= self.w_block].tolist():
                 self._refill(b)
             ts = tn - P.Ts[due]
-            fan = (P.fan_on[due] - tol <= ts) & (ts < P.fan_off[due] - tol)
-            S.uw[:, due] = wind_input(S.wd[:, due], fan, P.rm[:, due], P.rg[:, due],
-                                      P.frm[:, due], P.frg[:, due], ROWS)
+            wc = _take(P.wc, due)
+            fan = (wc.fan_on - tol <= ts) & (ts < wc.fan_off - tol)
+            S.uw[:, due] = wind_input(S.wd[:, due], fan, wc, ROWS)
             self.t_wind_next = float(S.t_next_w[P.w_on].min())
         if self.t_wind_next < t_end - tol:
             raise RuntimeError("simulate_batch: a wind sample boundary fell inside an "

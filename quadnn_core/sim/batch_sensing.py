@@ -18,13 +18,12 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from quadnn_core.estimation import REASONS, EstimatorConstants, EstimatorParams, estimator_kernel
-from quadnn_core.ops import ROWS
+from quadnn_core.ops import ROWS, rows_of
 from quadnn_core.sensing import MocapParams, SensorConstants, measure_pose
 
 FloatArray = NDArray[np.float64]
@@ -43,11 +42,8 @@ class SensingParams:
 
     @staticmethod
     def build(mocap: Sequence[MocapParams], est: Sequence[EstimatorParams]) -> SensingParams:
-        def rows(vals: list[tuple[float, ...]], kind: Any) -> Any:
-            return kind._make(np.array(c, dtype=np.float64) for c in zip(*vals, strict=True))
-
-        return SensingParams(rows([SensorConstants.of(m) for m in mocap], SensorConstants),
-                             rows([EstimatorConstants.of(e) for e in est], EstimatorConstants))
+        return SensingParams(rows_of([SensorConstants.of(m) for m in mocap]),
+                             rows_of([EstimatorConstants.of(e) for e in est]))
 
 
 class SensorDraws:
