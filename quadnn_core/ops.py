@@ -90,9 +90,17 @@ class Ops:
 SCALAR = Ops(True, _where, max, min, abs, math.sqrt, math.tanh, math.exp, math.sin, math.cos,
              math.acos, math.atan2, math.isfinite, math.isnan, bool, bool, _stack_list,
              _max_abs, _wrap_pi)
+def _any_rows(c: Any) -> bool:
+    return bool(c.any()) if isinstance(c, np.ndarray) else bool(c)
+
+
+def _all_rows(c: Any) -> bool:
+    return bool(c.all()) if isinstance(c, np.ndarray) else bool(c)
+
+
 ROWS = Ops(False, np.where, np.maximum, np.minimum, np.abs, np.sqrt, np.tanh, np.exp, np.sin,
-           np.cos, np.arccos, np.arctan2, np.isfinite, np.isnan,
-           lambda c: bool(np.any(c)), lambda c: bool(np.all(c)), _stack_rows, _max_abs_rows,
+           np.cos, np.arccos, np.arctan2, np.isfinite, np.isnan, _any_rows, _all_rows,
+           _stack_rows, _max_abs_rows,
            _wrap_pi_rows)
 
 

@@ -186,14 +186,15 @@ def make_rhs(c: RhsConstants, f: RhsFlags, ns: Ops = SCALAR) -> _Rhs:
     """The derivative ``rhs(y, u)`` of the integrator state, for floats or rows (``ns``).
 
     ``y`` follows the ``_P.._TR`` layout (25 values); ``u = (T_c1..T_c4 / time_constant,
-    c_w1..c_w3)`` with ``c_w = rate ⊙ (mean + gain ⊙ w_d)`` holds the step's constant inputs.
+    c_w1..c_w3, rotor_terms)`` with ``c_w = rate ⊙ (mean + gain ⊙ w_d)`` holds the step's
+    constant inputs (the :func:`rotor_terms` of the held thrusts, without lag).
     Returns the 25 derivatives as a list (``ns.stack`` makes the engine's array of it).
     Built for rows, the constants' rows fix ``B``.
     """
     inv_m, mg = c.inv_m, c.mg
     ij1, ij2, ij3 = c.ij
     jd1, jd2, jd3 = c.jd
-    a, k_m, inv_tau = c.a, c.k_m, c.inv_tau
+    inv_tau = c.inv_tau
     aero_on, wind_on, wind_air, lag = f.aero, f.wind, f.wind_air, f.lag
     air_all = wind_air and ns.all(c.air == 1.0)
     cA, cB, cb, cAB_a2, air = c.cA, c.cB, c.cb, c.cAB_a2, c.air
@@ -208,12 +209,10 @@ def make_rhs(c: RhsConstants, f: RhsFlags, ns: Ops = SCALAR) -> _Rhs:
     def rhs(y: Comps, u: Comps) -> list[Any]:
         (_, _, pz, vx, vy, vz, r00, r01, r02, r10, r11, r12, r20, r21, r22,
          w1, w2, w3, wx, wy, wz, T1, T2, T3, T4) = y
-        s12 = T1 + T2
-        s34 = T3 + T4
-        T = s12 + s34
-        tau1 = a * (s34 - s12)
-        tau2 = a * ((T1 + T4) - (T2 + T3))
-        tau3 = k_m * ((T1 + T3) - (T2 + T4))
+        if lag:  # the thrusts are state: their wrench changes within the step
+            T, tau1, tau2, tau3, Sy, qa, qb = rotor_terms(T1, T2, T3, T4, c)
+        else:  # held over the step: computed once, with the inputs
+            T, tau1, tau2, tau3, Sy, qa, qb = u[7], u[8], u[9], u[10], u[11], u[12], u[13]
         # eq. (5a) times m: -T R e3 + m g e3 (+ f_d below)
         fx = -T * r02
         fy = -T * r12
@@ -228,16 +227,15 @@ def make_rhs(c: RhsConstants, f: RhsFlags, ns: Ops = SCALAR) -> _Rhs:
                 dx, dy, dz = vx, vy, vz
             u1 = r00 * dx + r10 * dy + r20 * dz
             u2 = r01 * dx + r11 * dy + r21 * dz
-            Sx = tau2  # sum_i T_i x_i
-            Sy = -tau1  # sum_i T_i y_i
             h1 = T * u1 - w3 * Sy
-            h2 = T * u2 + w3 * Sx
+            h2 = T * u2 + w3 * tau2  # Sx = tau2
             b1 = cb * h2 - cA * h1
             b2 = -(cb * h1 + cB * h2)
             fx += r00 * b1 + r01 * b2
             fy += r10 * b1 + r11 * b2
             fz += r20 * b1 + r21 * b2
-            tau3 -= u1 * (cb * Sx - cA * Sy) + u2 * (cB * Sx + cb * Sy) + w3 * cAB_a2 * T
+            # (not -=: on rows tau3 is the input's array, shared by the RK4 stages)
+            tau3 = tau3 - (u1 * qa + u2 * qb + w3 * cAB_a2 * T)
         if wind_on:
             # Sec. V-B: f_w = drag ⊙ v_w ⊙ |v_w| (signed) or drag ⊙ v_w ⊙ v_w
             if signed_mixed:
@@ -291,6 +289,19 @@ def make_rhs(c: RhsConstants, f: RhsFlags, ns: Ops = SCALAR) -> _Rhs:
         ]
 
     return rhs
+
+
+def rotor_terms(T1: Any, T2: Any, T3: Any, T4: Any, c: RhsConstants
+                ) -> tuple[Any, Any, Any, Any, Any, Any, Any]:
+    """What the derivative needs of the rotor thrusts (N): ``T``, ``tau`` (N m), ``Sy = sum_i
+    T_i y_i`` and the aero yaw terms ``qa = cb Sx - cA Sy``, ``qb = cB Sx + cb Sy``."""
+    s12 = T1 + T2
+    s34 = T3 + T4
+    tau1 = c.a * (s34 - s12)
+    tau2 = c.a * ((T1 + T4) - (T2 + T3))  # Sx = sum_i T_i x_i
+    Sy = -tau1
+    return (s12 + s34, tau1, tau2, c.k_m * ((T1 + T3) - (T2 + T4)), Sy,
+            c.cb * tau2 - c.cA * Sy, c.cB * tau2 + c.cb * Sy)
 
 
 def rk4(rhs: _Rhs, y: Any, u: Comps, h: Any, k1: Any = None, ns: Ops = SCALAR) -> Any:
@@ -406,7 +417,8 @@ class Airframe:
         self.params = params if params is not None else AirframeParams()
         p = self.params
         self.allocation = RotorAllocation(p.rotors)
-        self._rhs = make_rhs(*rhs_constants(p))
+        self._rc, rf = rhs_constants(p)
+        self._rhs = make_rhs(self._rc, rf)
         #: The last :meth:`accelerations` evaluation ``(state, y, u, rhs(y, u))``: the first RK4
         #: stage of a step from that state with that command (:meth:`_first_stage`).
         self._stage: tuple[AirframeState, list[float], list[float], list[float]] | None = None
@@ -481,8 +493,11 @@ class Airframe:
     def _inputs(self, T_c: Sequence[float], w_d: Sequence[float], t: float) -> list[float]:
         it = self._inv_tau
         on, off = self._fan_window
-        return [T_c[0] * it, T_c[1] * it, T_c[2] * it, T_c[3] * it, *wind_input(
+        u = [T_c[0] * it, T_c[1] * it, T_c[2] * it, T_c[3] * it, *wind_input(
             w_d, on - _TIME_TOL <= t < off - _TIME_TOL, self._wind_c)]
+        if not self._lag:
+            u += rotor_terms(T_c[0], T_c[1], T_c[2], T_c[3], self._rc)
+        return u
 
     def _command(self, cmd: Command) -> tuple[tuple[float, float, float, float], bool]:
         tau = cmd.tau

@@ -47,6 +47,7 @@ from quadnn_core.airframe.model import (
     newton_orthonormalize,
     rhs_constants,
     rk4,
+    rotor_terms,
     wind_input,
 )
 from quadnn_core.airframe.params import AirframeParams
@@ -834,9 +835,11 @@ class _Batch:
 
     def _inputs(self, Tc: FloatArray) -> list[Any]:
         """The step's held inputs of :func:`make_rhs` (motor command over the lag, wind)."""
-        it = self.P.rc.inv_tau
-        uw = self.S.uw
-        return [Tc[0] * it, Tc[1] * it, Tc[2] * it, Tc[3] * it, uw[0], uw[1], uw[2]]
+        rc, uw = self.P.rc, self.S.uw
+        if self.F.lag:
+            it = rc.inv_tau
+            return [Tc[0] * it, Tc[1] * it, Tc[2] * it, Tc[3] * it, uw[0], uw[1], uw[2]]
+        return [None] * 4 + [uw[0], uw[1], uw[2], *rotor_terms(Tc[0], Tc[1], Tc[2], Tc[3], rc)]
 
     def _step(self, t_next: float) -> None:
         """``Airframe.step`` of every run from the session time to ``t_next``."""
