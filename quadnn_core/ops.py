@@ -54,7 +54,8 @@ def _max_abs(a: float, b: float, c: float, d: float, e: float, f: float) -> floa
 
 
 def _max_abs_rows(*xs: Any) -> Any:
-    return np.max(np.abs(np.stack(xs)), axis=0)
+    a = np.array(xs)  # (not np.stack: its Python-level checks cost more than the reduction)
+    return np.abs(a, out=a).max(axis=0)
 
 
 @dataclass(frozen=True)

@@ -185,7 +185,8 @@ def rhs_constants(params: AirframeParams) -> tuple[RhsConstants, RhsFlags]:
 def make_rhs(c: RhsConstants, f: RhsFlags, ns: Ops = SCALAR) -> _Rhs:
     """The derivative ``rhs(y, u)`` of the integrator state, for floats or rows (``ns``).
 
-    ``y`` follows the ``_P.._TR`` layout (25 values); ``u = (T_c1..T_c4 / time_constant,
+    ``y`` follows the ``_P.._N`` layout (25 values with motor lag; without, the first 21:
+    the held thrusts are not state); ``u = (T_c1..T_c4 / time_constant,
     c_w1..c_w3, rotor_terms)`` with ``c_w = rate ⊙ (mean + gain ⊙ w_d)`` holds the step's
     constant inputs (the :func:`rotor_terms` of the held thrusts, without lag).
     Returns the 25 derivatives as a list (``ns.stack`` makes the engine's array of it).
@@ -207,11 +208,13 @@ def make_rhs(c: RhsConstants, f: RhsFlags, ns: Ops = SCALAR) -> _Rhs:
     zero = 0.0 * inv_m  # 0.0, or a row of zeros: every entry of the result has the same shape
 
     def rhs(y: Comps, u: Comps) -> list[Any]:
-        (_, _, pz, vx, vy, vz, r00, r01, r02, r10, r11, r12, r20, r21, r22,
-         w1, w2, w3, wx, wy, wz, T1, T2, T3, T4) = y
         if lag:  # the thrusts are state: their wrench changes within the step
+            (_, _, pz, vx, vy, vz, r00, r01, r02, r10, r11, r12, r20, r21, r22,
+             w1, w2, w3, wx, wy, wz, T1, T2, T3, T4) = y
             T, tau1, tau2, tau3, Sy, qa, qb = rotor_terms(T1, T2, T3, T4, c)
-        else:  # held over the step: computed once, with the inputs
+        else:  # held over the step: computed once, with the inputs; not integrated
+            (_, _, pz, vx, vy, vz, r00, r01, r02, r10, r11, r12, r20, r21, r22,
+             w1, w2, w3, wx, wy, wz) = y
             T, tau1, tau2, tau3, Sy, qa, qb = u[7], u[8], u[9], u[10], u[11], u[12], u[13]
         # eq. (5a) times m: -T R e3 + m g e3 (+ f_d below)
         fx = -T * r02
@@ -266,14 +269,7 @@ def make_rhs(c: RhsConstants, f: RhsFlags, ns: Ops = SCALAR) -> _Rhs:
                 else:
                     fg = cg4_z0 - inv
                 fz += where(inside, fg, 0.0)
-        if lag:
-            dT1 = u[0] - inv_tau * T1
-            dT2 = u[1] - inv_tau * T2
-            dT3 = u[2] - inv_tau * T3
-            dT4 = u[3] - inv_tau * T4
-        else:
-            dT1 = dT2 = dT3 = dT4 = zero
-        return [
+        k = [
             vx, vy, vz,
             fx * inv_m, fy * inv_m, fz * inv_m,
             # eq. (4b): dR/dt = R S(Omega)
@@ -285,8 +281,11 @@ def make_rhs(c: RhsConstants, f: RhsFlags, ns: Ops = SCALAR) -> _Rhs:
             (jd2 * w3 * w1 + tau2) * ij2,
             (jd3 * w1 * w2 + tau3) * ij3,
             dwx, dwy, dwz,
-            dT1, dT2, dT3, dT4,
         ]
+        if lag:
+            k += (u[0] - inv_tau * T1, u[1] - inv_tau * T2, u[2] - inv_tau * T3,
+                  u[3] - inv_tau * T4)
+        return k
 
     return rhs
 
@@ -482,12 +481,14 @@ class Airframe:
             return st[3]
         return None
 
-    def _pack(self, state: AirframeState, T_c: Sequence[float]) -> list[float]:
+    def _pack(self, state: AirframeState) -> list[float]:
+        """The integrator state (:func:`make_rhs`: the rotor thrusts only with motor lag)."""
         y: list[float] = (
             state.p.tolist() + state.v.tolist() + state.R.ravel().tolist()
             + state.Omega.tolist() + state.v_w.tolist()
         )
-        y += state.rotor_thrust.tolist() if self._lag else list(T_c)
+        if self._lag:
+            y += state.rotor_thrust.tolist()
         return y
 
     def _inputs(self, T_c: Sequence[float], w_d: Sequence[float], t: float) -> list[float]:
@@ -537,7 +538,7 @@ class Airframe:
                 f"{self.params.rotors.time_constant} s (RK4 would be unstable)"
             )
         T_c, saturated = self._command(cmd)
-        y = self._pack(state, T_c)
+        y = self._pack(state)
         rhs = self._rhs
         t = state.t
         t_end = t + dt
@@ -567,7 +568,7 @@ class Airframe:
             u = self._inputs(T_c, (0.0, 0.0, 0.0), t)
             y = rk4(rhs, y, u, dt, self._first_stage(state, y, u))
         self._post(y)
-        ya = _frozen(np.array(y))
+        ya = _frozen(np.array(y if self._lag else [*y, *T_c]))
         nxt = AirframeState(
             t=t_end,
             p=ya[_P:_V],
@@ -608,10 +609,10 @@ class Airframe:
         return np.array(k[_V:_R]), np.array(k[_W:_VW])
 
     def derivative(self, state: AirframeState, cmd: Command) -> list[float]:
-        """The integrator state's derivative at ``state`` under ``cmd`` (the ``_P.._TR``
+        """The integrator state's derivative at ``state`` under ``cmd`` (:func:`make_rhs`'s
         layout, floats); it is the first RK4 stage of the next :meth:`step` from there."""
         T_c, _ = self._command(cmd)
-        y = self._pack(state, T_c)
+        y = self._pack(state)
         u = self._inputs(T_c, state.w_d.tolist(), state.t_next_wind - self._wind_Ts)
         k = self._rhs(y, u)
         self._stage = (state, y, u, k)

@@ -583,7 +583,7 @@ class _Batch:
         self.names = [r.controller_name for r in runs]
         self.rerun: dict[int, str] = {}  # original index -> why simulate() flies it instead
         # caches of the held command's rotor thrusts and of the next step's first RK4 stage
-        self.alloc: tuple[FloatArray, BoolArray, FloatArray] | None = None
+        self.alloc: tuple[FloatArray, BoolArray, FloatArray, list[Any]] | None = None
         self.k1: FloatArray | None = None
         self.live: FloatArray | None = None  # end times of the runs completing at this tick
         self._bounds()
@@ -814,9 +814,10 @@ class _Batch:
         self.E = E
         self.Q = dataclasses.replace(Q, head=new_head)
 
-    def _allocate(self) -> tuple[FloatArray, BoolArray, FloatArray]:
+    def _allocate(self) -> tuple[FloatArray, BoolArray, FloatArray, list[Any]]:
         """The held command plus the board torque on the rotors (``Airframe._command``):
-        ``(T_c (4, B), saturated, collective thrust)``; rotor rows of runs without lag set."""
+        ``(T_c (4, B), saturated, collective thrust, rotor inputs of make_rhs)``; rotor rows of
+        runs without lag set."""
         P, S = self.P, self.S
         tau = S.ctau + S.tb
         Tc4, sat = allocate(S.cT, tau[0], tau[1], tau[2], P.c1, P.c3, P.thrust_max, ROWS)
@@ -827,15 +828,25 @@ class _Batch:
             S.y[21:25] = Tc
         elif not P.lag.all():
             S.y[21:25] = np.where(P.lag, S.y[21:25], Tc)
-        return Tc, sat, (Tc[0] + Tc[1]) + (Tc[2] + Tc[3])
-
-    def _inputs(self, Tc: FloatArray) -> list[Any]:
-        """The step's held inputs of :func:`make_rhs` (motor command over the lag, wind)."""
-        rc, uw = self.P.rc, self.S.uw
+        rc = P.rc
         if self.F.lag:
             it = rc.inv_tau
-            return [Tc[0] * it, Tc[1] * it, Tc[2] * it, Tc[3] * it, uw[0], uw[1], uw[2]]
-        return [None] * 4 + [uw[0], uw[1], uw[2], *rotor_terms(Tc[0], Tc[1], Tc[2], Tc[3], rc)]
+            u = [Tc[0] * it, Tc[1] * it, Tc[2] * it, Tc[3] * it]
+        else:
+            u = [None] * 7 + list(rotor_terms(Tc[0], Tc[1], Tc[2], Tc[3], rc))
+        return Tc, sat, (Tc[0] + Tc[1]) + (Tc[2] + Tc[3]), u
+
+    def _inputs(self) -> list[Any]:
+        """The step's held inputs of :func:`make_rhs` (motor command over the lag, wind)."""
+        assert self.alloc is not None
+        u = self.alloc[3].copy()
+        uw = self.S.uw
+        u[4:7] = uw[0], uw[1], uw[2]
+        return u
+
+    def _y(self) -> FloatArray:
+        """The rows the integrator carries (:func:`make_rhs`: the thrusts only with lag)."""
+        return self.S.y if self.F.lag else self.S.y[:21]
 
     def _step(self, t_next: float) -> None:
         """``Airframe.step`` of every run from the session time to ``t_next``."""
@@ -843,7 +854,7 @@ class _Batch:
         dt = t_next - self.t
         if self.alloc is None:
             self.alloc = self._allocate()
-        Tc, sat, T_sum = self.alloc
+        _, sat, T_sum, _ = self.alloc
         if self.live is None:
             S.sat |= sat
             S.T_app = T_sum
@@ -854,7 +865,7 @@ class _Batch:
         t_end = self.t_air + dt
         if F.wind:
             self._wind(self.t_air, t_end)
-        y = S.y
+        y = self._y()
         k1 = self.k1  # the tick's d_true evaluation; the wind input may have been redrawn since
         if k1 is not None and F.wind:
             k1[18:21] = S.uw - np.array(P.rc.rate) * y[18:21]
@@ -863,9 +874,12 @@ class _Batch:
         if F.wind:
             hw = t_end - self.t_air
             hs = np.where(P.w_on, hw, dt) if hw != dt else dt
-        yn = rk4(self.rhs, y, self._inputs(Tc), hs, k1, ROWS)
-        _post(P, yn)
-        S.y = yn
+        yn = rk4(self.rhs, y, self._inputs(), hs, k1, ROWS)
+        if F.lag:
+            S.y = yn
+        else:  # the held thrusts (rows 21-25) stay
+            S.y[:21] = yn
+        _post(P, S.y)
         self.t_air = t_end
         self.t = t_next
 
@@ -986,7 +1000,7 @@ class _Batch:
         self.alloc = self._allocate()
         S.sat = np.zeros(y.shape[1], dtype=bool)
         # ---------------- d_true: lumped_disturbance() w.r.t. the controller's model -------
-        k1 = ROWS.stack(self.rhs(y, self._inputs(self.alloc[0])))  # the next step's stage 1
+        k1 = ROWS.stack(self.rhs(self._y(), self._inputs()))  # the next step's stage 1
         self.k1 = k1
         tau_a = tau + S.tb
         d_true = np.array(disturbance_terms(k1[3:6], k1[15:18], y[6:15], y[15:18], Tcmd,
