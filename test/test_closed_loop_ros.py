@@ -187,14 +187,17 @@ def test_interrupting_the_runner_stops_every_node_and_keeps_the_bag_readable(
            "--duration", "60", "--out", str(tmp_path), "--domain", str(domain)]
     runner = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        # mid-flight: the recorder has closed a chunk (flush_period 1 s) with ground truth in it
-        deadline = time.monotonic() + 60.0
+        # mid-flight: the recorder has closed a chunk (flush_period 1 s) with ground truth in
+        # it. The 60 s flight runs in lockstep, so however loaded the machine the runner is
+        # still flying when the chunk lands; the limits below only catch a hang.
+        hang_s = 600.0
+        deadline = time.monotonic() + hang_s
         while not (bag.exists() and bag.stat().st_size > 30_000):
             assert runner.poll() is None, runner.communicate()
-            assert time.monotonic() < deadline
+            assert time.monotonic() < deadline, f"no recorder chunk after {hang_s} s: hung?"
             time.sleep(0.05)
         runner.send_signal(signal.SIGINT)
-        _, err = runner.communicate(timeout=60.0)
+        _, err = runner.communicate(timeout=hang_s)
     finally:
         if runner.poll() is None:
             runner.kill()

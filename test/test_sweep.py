@@ -24,6 +24,7 @@ GRID = ["--param", "network.h_p=1.0,2.5", "--param", "gains.beta=0.5,3.0", "--se
         "--duration", "1.5", "--scenario", "clelia_wind", "--controller", "nn"]
 # one run per batch (many appends), batched all the same
 FAST = ["--batch", "1", "--min-batch", "1", "--workers", "1", "--quiet"]
+HANG_S = 600.0  # s: a subprocess that takes longer is hung, not slow
 
 
 def read(path: Path) -> list[dict[str, str]]:
@@ -100,17 +101,21 @@ def _start(out: Path) -> subprocess.Popen[bytes]:
 
 
 def _interrupt_after(out: Path, rows: int, sig: int) -> subprocess.Popen[bytes]:
-    """Start the sweep, wait until ``results.csv`` has ``rows`` rows, send ``sig``."""
+    """Start the sweep, wait until ``results.csv`` has ``rows`` rows, send ``sig``.
+
+    The waits are hang guards only (HANG_S): a loaded machine may take long to import and fly
+    the first runs; what is asserted is the rows the sweep wrote, not when."""
     p = _start(out)
-    deadline = time.monotonic() + 30
+    deadline = time.monotonic() + HANG_S
     path = out / "results.csv"
-    while time.monotonic() < deadline and p.poll() is None:
+    while p.poll() is None:
         if path.exists() and len(read(path)) >= rows:
             break
+        assert time.monotonic() < deadline, f"no {rows} rows after {HANG_S} s: hung?"
         time.sleep(0.02)
     assert p.poll() is None, "the sweep finished before it could be interrupted"
     os.killpg(p.pid, sig)  # the sweep and its worker processes (its own session)
-    p.wait(timeout=30)
+    p.wait(timeout=HANG_S)
     return p
 
 
