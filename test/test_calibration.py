@@ -73,6 +73,7 @@ def test_a_rotor_fault_from_time_zero_is_in_force_from_the_first_step() -> None:
     s = VehicleSession(af, af.initial_state(np.array([0.0, 0.0, -1.0])),
                        np.random.default_rng(0), None,
                        FaultSchedule.parse(["motor:0:10:2:0.85", "mass:0:1.2"]))
+    s.advance_to(s.t)  # the events due now: the faults starting at t = 0
     assert s.airframe.params.rotors.efficiency == (1.0, 1.0, 0.85, 1.0)
     assert s.airframe.params.mass == pytest.approx(1.2 * run.airframe.mass)
 
