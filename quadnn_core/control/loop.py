@@ -94,6 +94,9 @@ class TickOutput(NamedTuple):
         flight board (:attr:`Controller.board_damping`): what the vehicle side must apply with
         this command (zeros when the law damps itself).
     phase : the flight phase (None: no commander, the reference is the fixed trajectory).
+    omega_hat : (3,) rad/s, FRD, the estimated body rate the tick used (None without an
+        estimate): a body-rate output needs it on axes whose rate gain differs from the
+        damping the law assumes (:func:`quadnn_core.vehicles.body_rate_setpoint`).
     """
 
     t: float
@@ -105,6 +108,7 @@ class TickOutput(NamedTuple):
     diagnostics: Diagnostics | None = None
     board_damping: tuple[float, float, float] = (0.0, 0.0, 0.0)
     phase: Phase | None = None
+    omega_hat: FloatArray | None = None
 
 
 @dataclass(frozen=True)
@@ -306,7 +310,8 @@ class ControlLoop:
                 ref = self.trajectory.sample(t - self.t0)
             cmd = self._failsafe_command(t)
         return self._emit(TickOutput(t, cmd, ref, d_hat, mode, dt, diag,
-                                     self.failsafe.board_damping))
+                                     self.failsafe.board_damping, None,
+                                     None if state is None else state.Omega))
 
     def _emit(self, out: TickOutput) -> TickOutput:
         """Count a command that leaves the loop."""
@@ -358,7 +363,8 @@ class ControlLoop:
             self.controller.discard_pending()
             cmd = self._failsafe_command(t)
         return self._emit(TickOutput(t, cmd, ref, d_hat, mode, dt, diag,
-                                     self.failsafe.board_damping, cm.phase))
+                                     self.failsafe.board_damping, cm.phase,
+                                     None if state is None else state.Omega))
 
     def request(self, t: float, action: str, **args: object) -> Reply:
         """An operator's command at node-clock time ``t`` (s): ``arm``, ``takeoff`` (height

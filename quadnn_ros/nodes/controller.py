@@ -111,7 +111,7 @@ from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import PoseStamped, Vector3Stamped, WrenchStamped
+from geometry_msgs.msg import PoseStamped, Vector3Stamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.exceptions import ParameterException
@@ -130,6 +130,7 @@ from msg_bridge.interfaces import (
     STATUS,
     TICK,
     TOPICS_PREFIX,
+    VEHICLE_BLOCK,
     WRENCH,
     TopicNames,
     params_key,
@@ -138,7 +139,6 @@ from msg_bridge.messages import (
     pose_from_msg,
     reference_to_msg,
     vector_to_msg,
-    wrench_to_msg,
 )
 from quadnn_core.config import ConfigError, ParamSpec, coerce, flatten, specs
 from quadnn_core.control.loop import ControlLoop, Event, TickOutput, fmt
@@ -163,6 +163,8 @@ from quadnn_core.control.settings import (
 from quadnn_core.estimation import EstimatorParams
 from quadnn_core.failsafe import FailsafeParams
 from quadnn_core.guards import OutputLimits
+from quadnn_ros.outputs import Output, OutputContext, OutputParams, make_output
+from quadnn_ros.outputs.wrench import WrenchOutput
 from quadnn_ros.qos import profile
 from quadnn_ros.ros_params import (
     check_params_files,
@@ -243,6 +245,8 @@ class ControllerNode(Node):
                 raise self._unknown_error(unknown[0])
             self._settings = self.load_settings()
             self._topics = self._read_topics()
+            self._output_params = read_config(self, OutputParams, source=NODE_NAME)
+            self._vehicle_profile = vehicle_profile(self._output_params.vehicle_profile, argv)
         except ConfigError:
             self.destroy_node()
             raise
@@ -270,8 +274,16 @@ class ControllerNode(Node):
         self._sub = self.create_subscription(
             PoseStamped, t.pose, self._on_pose, profile(POSE),
             event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
-        self._pub_wrench = self.create_publisher(WrenchStamped, t.wrench, profile(WRENCH),
-                                                 event_callbacks=quiet_pub)
+        # the command channel (parameter output); cmd/wrench is published with every output
+        ctx = OutputContext(self, t, self._vehicle_profile, s.node.control_rate,
+                            self._loop.controller.board_damping)
+        self._record = WrenchOutput(ctx)
+        try:
+            self._output: Output = self._record if self._output_params.output == "wrench" \
+                else make_output(self._output_params.output, ctx)
+        except ConfigError:
+            self.destroy_node()
+            raise
         self._pub_ref = self.create_publisher(PoseStamped, t.reference, profile(REFERENCE),
                                               event_callbacks=quiet_pub)
         self._pub_dist = self.create_publisher(Vector3Stamped, t.disturbance,
@@ -301,9 +313,16 @@ class ControllerNode(Node):
             f"controller {s.node.controller} at {s.node.control_rate:g} Hz ({s.node.trigger} "
             f"trigger), reference {s.trajectory.name}, poses on {self._sub.topic_name} "
             f"({'NED' if s.node.mocap_is_ned else 'ENU'}, frame "
-            f"{s.node.frame_id or 'any'!r}), commands on {self._pub_wrench.topic_name}, status "
-            f"on {self._pub_status.topic_name}, clock "
+            f"{s.node.frame_id or 'any'!r}), output {self._output.name} (commands recorded on "
+            f"{self._record.topic_name}), status on {self._pub_status.topic_name}, clock "
             f"{CLOCK.name + ' (use_sim_time)' if self._sim_time() else 'wall'}")
+
+    def destroy_node(self) -> None:
+        """Stop the output's stream and heartbeat first (the law stops with the node)."""
+        output = getattr(self, "_output", None)
+        if output is not None:
+            output.stop("node shutdown")
+        super().destroy_node()
 
     def _sim_time(self) -> bool:
         return bool(self.get_parameter("use_sim_time").value)
@@ -314,6 +333,7 @@ class ControllerNode(Node):
         for prefix, cls in block_classes():
             self._declare(cls, prefix)
         self._declare(NodeConfig, "")
+        self._declare(OutputParams, "", read_only=True)
         self._declare(TopicNames, TOPICS_PREFIX, read_only=True)
         self._declare(EstimatorParams, ESTIMATOR_PREFIX)
         self._declare(FailsafeParams, FAILSAFE_PREFIX)
@@ -508,10 +528,10 @@ class ControllerNode(Node):
         self._compute.add(t, time.perf_counter() - wall0)
 
     def _publish(self, stamp: Any, out: TickOutput) -> None:
-        # the exact node-clock stamp: the sim's lockstep matches commands by it
-        wrench = wrench_to_msg(out.t, out.command)
-        wrench.header.stamp = stamp
-        self._pub_wrench.publish(wrench)
+        # the stack's channel first (the command's latency), then the SI record
+        if self._output is not self._record:
+            self._output.send(stamp, out)
+        self._record.send(stamp, out)
         self._wrench_out = time.perf_counter()
         if out.reference is not None:
             msg = reference_to_msg(out.t, out.reference)
@@ -543,6 +563,7 @@ class ControllerNode(Node):
             "controller": self._settings.node.controller,
             "reference": self._settings.trajectory.name,
             "trigger": self._settings.node.trigger,
+            "output": self._output.name,
             **st.values,
             "mocap_rate_hz": self._pose_rx.count() / STATS_WINDOW,
             "loop_period_mean_s": self._periods.mean(),
@@ -552,6 +573,11 @@ class ControllerNode(Node):
             "pose_to_command_median_s": self._pose_to_cmd.quantile(0.5),
             "pose_to_command_p99_s": self._pose_to_cmd.quantile(0.99),
         }
+        stack = self._output.stack_status()
+        if stack is not None:
+            values.update({"stack.armed": stack.armed, "stack.offboard": stack.offboard,
+                           "stack.last_heard_s": math.nan if stack.last_heard is None
+                           else stack.last_heard, "stack.detail": stack.detail})
         level = {"ok": DiagnosticStatus.OK, "warn": DiagnosticStatus.WARN,
                  "error": DiagnosticStatus.ERROR}[st.level]
         return DiagnosticStatus(level=level, name=NODE_NAME, message=st.message,
@@ -574,6 +600,23 @@ class ControllerNode(Node):
         response.message = "adaptation frozen" if self._loop.frozen else "adaptation running"
         self.get_logger().info(response.message)
         return response
+
+
+def vehicle_profile(value: str, argv: Sequence[str] | None) -> Path | None:
+    """The vehicle profile of parameter ``vehicle_profile``; '' = the last ``--params-file``
+    of ``argv`` that has a ``quadnn_vehicle`` block (None if there is none)."""
+    if value:
+        path = Path(value)
+        if not path.is_file():
+            raise ConfigError(NODE_NAME, "vehicle_profile", f"{value!r}: no such file")
+        return path
+    found = None
+    for flag, arg in itertools.pairwise(argv or ()):
+        if flag == "--params-file":
+            doc = read_yaml(Path(arg))
+            if isinstance(doc, Mapping) and VEHICLE_BLOCK in doc:
+                found = Path(arg)
+    return found
 
 
 def precheck_params_files(argv: list[str]) -> None:

@@ -1,0 +1,71 @@
+"""The controller node's outputs: ``output`` parameter value -> factory (docs/flying.md).
+
+Each factory takes an :class:`~quadnn_ros.outputs.base.OutputContext` and returns an
+:class:`~quadnn_ros.outputs.base.Output`. A stack's module is imported only when its output is
+chosen, so a machine without that stack's client library (px4_msgs, pymavlink, cflib) still
+runs the others.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from quadnn_core.config import param
+from quadnn_ros.outputs.base import (
+    ArmReply,
+    Output,
+    OutputContext,
+    OutputFactory,
+    StackStatus,
+    resolved,
+)
+
+
+def _wrench(ctx: OutputContext) -> Output:
+    from quadnn_ros.outputs.wrench import WrenchOutput
+
+    return WrenchOutput(ctx)
+
+
+def _px4_rates(ctx: OutputContext) -> Output:
+    from quadnn_ros.outputs.px4 import Px4RatesOutput
+
+    return Px4RatesOutput(ctx)
+
+
+def _px4_thrust_torque(ctx: OutputContext) -> Output:
+    from quadnn_ros.outputs.px4 import Px4ThrustTorqueOutput
+
+    return Px4ThrustTorqueOutput(ctx)
+
+
+#: ``output`` parameter value -> factory. ``wrench`` is also the record every run publishes.
+OUTPUTS: dict[str, OutputFactory] = {
+    "wrench": _wrench,
+    "px4_rates": _px4_rates,
+    "px4_thrust_torque": _px4_thrust_torque,
+}
+
+
+@dataclass(frozen=True)
+class OutputParams:
+    """The controller's ``output`` and ``vehicle_profile`` parameters (read-only)."""
+
+    output: str = param("wrench", choices=tuple(OUTPUTS),
+                        doc="command channel: wrench (WrenchStamped, SI), px4_rates, "
+                            "px4_thrust_torque (PX4 offboard over uXRCE-DDS); the wrench topic "
+                            "is published with every output (the record)")
+    vehicle_profile: str = param(
+        "", doc="vehicle profile (params/vehicles/*.yaml) with the flight stack's constants; "
+                "'' = the --params-file that has a quadnn_vehicle block, if any")
+
+
+def make_output(name: str, ctx: OutputContext) -> Output:
+    """The output ``name`` (KeyError naming the known ones for another name)."""
+    if name not in OUTPUTS:
+        raise KeyError(f"output {name!r}: expected one of {sorted(OUTPUTS)}")
+    return OUTPUTS[name](ctx)
+
+
+__all__ = ["OUTPUTS", "ArmReply", "Output", "OutputContext", "OutputFactory", "OutputParams",
+           "StackStatus", "make_output", "resolved"]
