@@ -52,7 +52,13 @@ from quadnn_core.controllers.nn_config import VehicleModel
 from quadnn_core.controllers.registry import CONTROLLERS, make_controller
 from quadnn_core.sim import ExitStatus, SimLog
 from quadnn_core.trajectories import TRAJECTORIES
-from quadnn_tools.params_files import RunConfig, load_scenario, resolve_run
+from quadnn_tools.params_files import (
+    RunConfig,
+    deep_merge,
+    load_scenario,
+    profile_scenario,
+    resolve_run,
+)
 
 CONTROLLER_TOPICS = tuple(t.name for t in CONTROLLER_OUTPUTS)
 NODES = ("controller", "recorder", "sim")
@@ -156,7 +162,8 @@ def vehicle_names(n: int) -> list[str]:
 def write_params_files(run: RunConfig, files: LoopFiles, *, controller: str, seed: int,
                        frame_margin: float | None = None, mode: str = "lockstep",
                        sim_extra: dict[str, Any] | None = None,
-                       vehicles: list[tuple[str, LoopFiles]] | None = None) -> None:
+                       vehicles: list[tuple[str, LoopFiles]] | None = None,
+                       controller_extra: dict[str, Any] | None = None) -> None:
     """The ``--params-file`` files of the run (merged from params/ and the scenario): the
     sim's in ``files``, a controller's and a recorder's per vehicle (``vehicles``: name and
     folder; default one vehicle in ``files``)."""
@@ -166,6 +173,7 @@ def write_params_files(run: RunConfig, files: LoopFiles, *, controller: str, see
     ctrl, sim = node_params(run, controller=controller, seed=seed, startup={
         "pose_subscribers": 2, "clock_subscribers": 2 * n, "command_publishers": 1,
         "truth_subscribers": 1, "timeout": 60.0})
+    ctrl = deep_merge(ctrl, controller_extra or {})
     sim["summary_path"] = str(files.sim_summary)
     sim["mode"] = mode
     if n > 1:  # vehicle k draws its noise from seed + k (the sim node's rule)
@@ -348,7 +356,9 @@ def run_closed_loop(scenario: str, out_dir: Path | str, *, duration: float | Non
                     timeout: float | None = None, domain: int | None = None,
                     frame_margin: float | None = None, mode: str = "lockstep",
                     sim_extra: dict[str, Any] | None = None,
-                    vehicles: int = 1) -> dict[str, Any]:
+                    vehicles: int = 1, profile: Path | None = None,
+                    output: str = "wrench",
+                    controller_extra: dict[str, Any] | None = None) -> dict[str, Any]:
     """Fly ``scenario`` through the ROS nodes; returns the metrics (also written).
 
     ``mode``: the sim's (``lockstep`` | ``realtime``); ``sim_extra``: more sim parameters
@@ -357,14 +367,34 @@ def run_closed_loop(scenario: str, out_dir: Path | str, *, duration: float | Non
     controller and recorder under ``/uavK``; each vehicle's files go to ``out_dir/uavK`` and
     the result is ``{"vehicles": {name: metrics}, "closed_loop": ...}``.
 
+    ``profile``: fly a vehicle profile (params/vehicles/*.yaml) as it is (``scenario`` is then
+    ignored). ``output``: the controller's output (:data:`quadnn_ros.outputs.OUTPUTS`); a PX4
+    output flies against the sim's PX4 test double (``input: px4``, handed over armed in
+    offboard), which needs ``profile``. ``controller_extra``: more controller parameters
+    (nested, applied last).
+
     Raises :class:`ConfigError` for bad input, :class:`LoopError` when the loop fails, and
     lets ``KeyboardInterrupt`` through after every child is gone.
     """
     if controller not in CONTROLLERS:
         raise ConfigError("", "controller", f"unknown controller {controller!r}")
-    sc = load_scenario(scenario)
     overrides = {} if duration is None else {"duration": float(duration)}
-    run = resolve_run(sc, sim_overrides=overrides)
+    if profile is not None:
+        sc = profile_scenario(Path(profile))
+        run = resolve_run(sc, controller_file=Path(profile), sim_file=Path(profile),
+                          sim_overrides=overrides)
+    else:
+        sc = load_scenario(scenario)
+        run = resolve_run(sc, sim_overrides=overrides)
+    sim_extra, controller_extra = dict(sim_extra or {}), dict(controller_extra or {})
+    if output != "wrench":
+        if profile is None:
+            raise ConfigError("", "profile", f"output {output!r} needs a vehicle profile")
+        controller_extra = {"output": output, "vehicle_profile": str(Path(profile).resolve()),
+                            **controller_extra}
+        if output.startswith("px4_"):
+            sim_extra = {"input": "px4", "px4": {"profile": str(Path(profile).resolve())},
+                         **sim_extra}
     files = LoopFiles(Path(out_dir))
     fleet = [(name, LoopFiles(files.out / name) if name else files)
              for name in vehicle_names(vehicles)]
@@ -374,7 +404,8 @@ def run_closed_loop(scenario: str, out_dir: Path | str, *, duration: float | Non
             p.unlink(missing_ok=True)
     files.sim_summary.unlink(missing_ok=True)
     write_params_files(run, files, controller=controller, seed=seed, frame_margin=frame_margin,
-                       mode=mode, sim_extra=sim_extra, vehicles=fleet)
+                       mode=mode, sim_extra=sim_extra, vehicles=fleet,
+                       controller_extra=controller_extra)
     domain = random.SystemRandom().randint(100, 200) if domain is None else domain
     limit = timeout if timeout is not None else 120.0 + 2.0 * run.sim.duration * len(fleet)
     kids = Children(ros_env(domain), files.logs)
@@ -448,6 +479,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ROS_DOMAIN_ID (default: random in 100-200)")
     p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
                    help="the sim's mode (realtime: paced by the wall clock)")
+    p.add_argument("--profile", type=Path, default=None,
+                   help="fly a vehicle profile (params/vehicles/*.yaml) instead of --scenario")
+    p.add_argument("--output", default="wrench",
+                   help="the controller's output (wrench, px4_rates, px4_thrust_torque; a PX4 "
+                        "output flies against the sim's PX4 test double and needs --profile)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="a controller parameter (dotted key, YAML value), e.g. "
+                        "control_rate=100.0; repeatable")
     p.add_argument("--vehicles", type=int, default=1,
                    help="fly this many vehicles (uav1 ... uavN, seed + k) with one sim, each "
                         "with its own controller and recorder under /uavK")
@@ -455,6 +494,21 @@ def build_parser() -> argparse.ArgumentParser:
                    help="only write DIR/controller.yaml and DIR/sim.yaml for the scenario "
                         "(complete params files for nodes started by hand) and exit")
     return p
+
+
+def parse_sets(items: list[str]) -> dict[str, Any]:
+    """``KEY=VALUE`` items (dotted keys, YAML values) -> a nested mapping."""
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            raise ConfigError("--set", item, "expected KEY=VALUE")
+        node = out
+        *head, last = key.split(".")
+        for part in head:
+            node = node.setdefault(part, {})
+        node[last] = yaml.safe_load(text)
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -473,7 +527,8 @@ def main(argv: list[str] | None = None) -> int:
                             controller=args.controller, ss_start=args.ss_start,
                             timeout=args.timeout, domain=args.domain,
                             frame_margin=args.frame_margin, mode=args.mode,
-                            vehicles=args.vehicles)
+                            vehicles=args.vehicles, profile=args.profile, output=args.output,
+                            controller_extra=parse_sets(args.set))
     except ConfigError as exc:
         print(f"closed_loop: error: {exc}", file=sys.stderr)
         return 2

@@ -15,7 +15,7 @@ from collections import deque
 import numpy as np
 from numpy.typing import NDArray
 
-from quadnn_core.airframe import Airframe, AirframeState, StepInfo
+from quadnn_core.airframe import Airframe, AirframeState, FlightBoardParams, StepInfo
 from quadnn_core.faults import FaultSchedule
 from quadnn_core.sensing import MocapSensor, PoseSample
 from quadnn_core.types import Command
@@ -71,6 +71,16 @@ class VehicleSession:
         self.pending: deque[PoseSample] = deque()
         self.saturated = False
         self.last_info: StepInfo | None = None
+
+    def set_board(self, board: FlightBoardParams) -> None:
+        """Replace the flight board's loop from now on (a flight stack's test double switching
+        its rate loop on or off); its first tick is the next multiple of its period."""
+        self._board = board
+        self._board_period = 1.0 / board.rate if board.enabled else math.inf
+        self._k_board = math.ceil(self.t / self._board_period - TIME_TOL) if board.enabled else 0
+        if not board.enabled:
+            self.tau_board = np.zeros(3)
+            self._board_torque = False
 
     def applied_command(self) -> Command:
         """The held command plus the board torque: what the rotors are asked for now."""

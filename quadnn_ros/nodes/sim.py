@@ -69,16 +69,33 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, Vector3Stamped, WrenchStamped
 from nav_msgs.msg import Odometry
+from px4_msgs.msg import (
+    OffboardControlMode,
+    VehicleCommand,
+    VehicleCommandAck,
+    VehicleRatesSetpoint,
+    VehicleStatus,
+    VehicleThrustSetpoint,
+    VehicleTorqueSetpoint,
+)
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rosgraph_msgs.msg import Clock
 
+from msg_bridge import px4 as px4_bridge
 from msg_bridge.interfaces import (
     BODY,
     CLOCK,
     DISTURBANCE,
     GROUND_TRUTH,
     POSE,
+    PX4_OFFBOARD_CONTROL_MODE,
+    PX4_RATES_SETPOINT,
+    PX4_THRUST_SETPOINT,
+    PX4_TORQUE_SETPOINT,
+    PX4_VEHICLE_COMMAND,
+    PX4_VEHICLE_COMMAND_ACK,
+    PX4_VEHICLE_STATUS,
     REFERENCE,
     SIM_NODE,
     SIM_STATUS,
@@ -110,6 +127,12 @@ from quadnn_ros.ros_params import (
     read_config,
     unknown_overrides,
     usage_requested,
+)
+from quadnn_ros.stack_doubles.px4 import (
+    ARMING_ARMED,
+    ARMING_DISARMED,
+    Px4Double,
+    Px4DoubleParams,
 )
 
 NODE_NAME = SIM_NODE
@@ -210,6 +233,10 @@ class SimNodeConfig:
     faults: tuple[str, ...] = param(
         ("",), doc="faults as quadnn sim --fault KIND:ARGS, e.g. blackout:10:2 ('' = none)")
     summary_path: str = param("", doc="write a JSON run summary here at exit ('' = none)")
+    input: str = param("wrench", choices=("wrench", "px4"),
+                       doc="wrench: the controller's WrenchStamped (SI); px4: the PX4 test "
+                           "double takes px4_msgs offboard setpoints (px4.*; one vehicle)")
+    px4: Px4DoubleParams = dataclasses.field(default_factory=Px4DoubleParams)
     topics: SimTopics = dataclasses.field(default_factory=SimTopics)
     startup: StartupParams = dataclasses.field(default_factory=StartupParams)
     stall: StallParams = dataclasses.field(default_factory=StallParams)
@@ -281,7 +308,8 @@ def parse_faults(texts: tuple[str, ...], source: str, key: str) -> FaultSchedule
 class Vehicle:
     """One simulated vehicle: its session and its topics (``name/...``, or the node's own)."""
 
-    def __init__(self, node: Any, setup: VehicleSetup, topics: SimTopics, seed: int) -> None:
+    def __init__(self, node: Any, setup: VehicleSetup, topics: SimTopics, seed: int,
+                 px4: Px4DoubleParams | None = None) -> None:
         self.setup = setup
         self.name = setup.name
         sim = setup.sim
@@ -303,8 +331,17 @@ class Vehicle:
                                                profile(GROUND_TRUTH))
         self.pub_dist = node.create_publisher(Vector3Stamped, rel(topics.disturbance),
                                               profile(DISTURBANCE))
-        self.sub_cmd = node.create_subscription(WrenchStamped, rel(topics.command),
-                                                self._on_command, profile(WRENCH))
+        #: the PX4 test double (input px4) and its ROS side, else None
+        self.px4: Px4Link | None = None
+        if px4 is None:
+            self.sub_cmd = node.create_subscription(WrenchStamped, rel(topics.command),
+                                                    self._on_command, profile(WRENCH))
+        else:
+            self.px4 = Px4Link(node, self, Px4Double(px4, setup.airframe.board))
+            self.sub_cmd = self.px4.sub_mode
+            if not self.px4.double.armed:  # on the floor, motors off
+                self.session.set_command(Command(0.0, np.zeros(3)))
+            self.session.set_board(self.px4.double.board())
         self.sub_ref = node.create_subscription(PoseStamped, rel(topics.reference),
                                                 self._on_reference, profile(REFERENCE))
         #: realtime: the sim time now (by the wall clock, at most the next event), else None
@@ -325,15 +362,29 @@ class Vehicle:
         return f"vehicle {self.name}" if self.name else "the vehicle"
 
     def _on_command(self, msg: Any) -> None:
-        stamp, cmd = wrench_from_msg(msg)
+        self.take_command(*wrench_from_msg(msg))
+
+    def take_command(self, stamp: float, cmd: Command) -> None:
+        """A command stamped ``stamp`` (s): the newest for lockstep, applied now in realtime."""
         self.latest = (stamp, cmd)
         self.commands_received += 1
         if self.realtime is not None:  # applied from the sim time of its arrival
             s = self.session
             s.advance_to(max(s.t, min(self.realtime(), s.next_frame)))
-            s.set_command(cmd)
+            self.apply(cmd)
             self.delays.append(s.t - stamp)
             self.received_behind += int(self.behind())
+
+    def apply(self, cmd: Command) -> None:
+        """Hold ``cmd`` from now on (with the PX4 double's rate loop for its mode)."""
+        if self.px4 is not None:
+            self.session.set_board(self.px4.double.board())
+        self.session.set_command(cmd)
+
+    def now(self) -> float:
+        """The sim time a message arriving now is taken at."""
+        s = self.session
+        return s.t if self.realtime is None else max(s.t, min(self.realtime(), s.next_frame))
 
     def _on_reference(self, msg: Any) -> None:
         self.reference = pose_from_msg(msg)[1]
@@ -374,7 +425,101 @@ class Vehicle:
                 "unanswered_startup_ticks": self.unanswered_ticks,
                 "saturated_ticks": self.saturated_ticks,
                 "saturation_time_s": self.saturated_ticks * ctrl_period,
-                "max_error_m": self.max_error if self.reference is not None else None}
+                "max_error_m": self.max_error if self.reference is not None else None,
+                **({"px4": self.px4.summary()} if self.px4 is not None else {})}
+
+
+class Px4Link:
+    """The ROS side of the PX4 test double (:mod:`quadnn_ros.stack_doubles.px4`): PX4's topics
+    with PX4's QoS; setpoints become the vehicle's command, commands are acked, the status is
+    published every ``px4.status_period`` and on each change."""
+
+    def __init__(self, node: Any, vehicle: Vehicle, double: Px4Double) -> None:
+        self.node, self.vehicle, self.double = node, vehicle, double
+
+        def sub(cls: type, topic: Any, cb: Callable[[Any], None]) -> Any:
+            return node.create_subscription(cls, topic.name, cb, profile(topic))
+
+        self.sub_mode = sub(OffboardControlMode, PX4_OFFBOARD_CONTROL_MODE, self._on_mode)
+        self.sub_rates = sub(VehicleRatesSetpoint, PX4_RATES_SETPOINT, self._on_rates)
+        self.sub_thrust = sub(VehicleThrustSetpoint, PX4_THRUST_SETPOINT, self._on_thrust)
+        self.sub_torque = sub(VehicleTorqueSetpoint, PX4_TORQUE_SETPOINT, self._on_torque)
+        self.sub_cmd = sub(VehicleCommand, PX4_VEHICLE_COMMAND, self._on_command)
+        self.pub_status = node.create_publisher(VehicleStatus, PX4_VEHICLE_STATUS.name,
+                                                profile(PX4_VEHICLE_STATUS))
+        self.pub_ack = node.create_publisher(VehicleCommandAck, PX4_VEHICLE_COMMAND_ACK.name,
+                                             profile(PX4_VEHICLE_COMMAND_ACK))
+        self._thrust: tuple[float, Any] | None = None
+        self._torque: tuple[float, Any] | None = None
+        self.next_status = 0.0
+        self.stream_lost = False  # lockstep: the controller stopped answering (no wait)
+        self.setpoints = 0
+        self.events: list[str] = []
+
+    def _on_mode(self, msg: Any) -> None:
+        self.double.heartbeat(self.vehicle.now(), px4_bridge.offboard_mode_of(msg))
+        self.stream_lost = False
+
+    def _on_rates(self, msg: Any) -> None:
+        stamp, omega_sp, thrust_body = px4_bridge.rates_of(msg)
+        self.setpoints += 1
+        self.vehicle.take_command(stamp, self.double.rates_command(omega_sp, thrust_body))
+
+    def _on_thrust(self, msg: Any) -> None:
+        self._thrust = px4_bridge.xyz_of(msg)
+        self._pair()
+
+    def _on_torque(self, msg: Any) -> None:
+        self._torque = px4_bridge.xyz_of(msg)
+        self._pair()
+
+    def _pair(self) -> None:
+        """A thrust and a torque setpoint of one timestamp make one command."""
+        a, b = self._thrust, self._torque
+        if a is None or b is None or abs(a[0] - b[0]) > 1e-7:
+            return
+        self._thrust = self._torque = None
+        self.setpoints += 1
+        self.vehicle.take_command(a[0], self.double.thrust_torque_command(a[1], b[1]))
+
+    def _on_command(self, msg: Any) -> None:
+        t = self.vehicle.now()
+        ans = self.double.command(t, int(msg.command), float(msg.param1), float(msg.param2))
+        self.pub_ack.publish(VehicleCommandAck(
+            timestamp=px4_bridge.timestamp_us(round(t * 1e9)), command=ans.command,
+            result=ans.result, result_param1=ans.result_param1, target_system=1,
+            target_component=1, from_external=False))
+        text = f"PX4 double: command {ans.command} at t = {t:.3f} s: {ans.reason}"
+        self.events.append(text)
+        self.node.get_logger().info(text)
+        self.update(t)
+
+    def update(self, t: float) -> None:
+        """Watchdog, the motors after a change, and the status when due (sim time ``t``)."""
+        note = self.double.watchdog(t)
+        if note is not None:
+            self.events.append(note)
+            self.node.get_logger().warning(f"PX4 double: {note}")
+        if self.double.changed:
+            if not self.double.armed:  # motors off now
+                self.vehicle.apply(Command(0.0, np.zeros(3)))
+            else:
+                self.vehicle.session.set_board(self.double.board())
+        if self.double.changed or t >= self.next_status - TIME_TOL:
+            self.double.changed = False
+            self.next_status = t + self.double.params.status_period
+            d = self.double
+            self.pub_status.publish(VehicleStatus(
+                timestamp=px4_bridge.timestamp_us(round(t * 1e9)),
+                arming_state=ARMING_ARMED if d.armed else ARMING_DISARMED,
+                nav_state=d.nav_state, failsafe=d.failsafe,
+                pre_flight_checks_pass=d.params.preflight_checks_pass, system_id=1,
+                component_id=1, vehicle_type=VehicleStatus.VEHICLE_TYPE_ROTARY_WING))
+
+    def summary(self) -> dict[str, Any]:
+        d = self.double
+        return {"heartbeats": d.heartbeats, "setpoints": self.setpoints, "armed": d.armed,
+                "nav_state": d.nav_state, "failsafe": d.failsafe, "events": list(self.events)}
 
 
 class DivergedError(RuntimeError):
@@ -444,7 +589,11 @@ class SimNode:
             validate(v, src)
         cfg, sim = self.setup.node, self.setup.sim
         self.ctrl_period = 1.0 / sim.control_rate
-        self.vehicles = [Vehicle(n, v, cfg.topics, cfg.seed + k)
+        if cfg.input == "px4" and len(vehicles) > 1:
+            raise ConfigError(src, "input", "'px4': the PX4 test double flies one vehicle "
+                                            "(PX4's topics are not namespaced here)")
+        px4 = cfg.px4 if cfg.input == "px4" else None
+        self.vehicles = [Vehicle(n, v, cfg.topics, cfg.seed + k, px4)
                          for k, v in enumerate(vehicles)]
         self.realtime = cfg.mode == "realtime"
         self._event_t = 0.0  # realtime: the sim time of the next event
@@ -626,9 +775,12 @@ class SimNode:
         if not self.realtime:
             self._frame_margin()
         self._publish_clock(t)
+        for v in self.vehicles:
+            if v.px4 is not None:
+                v.px4.update(t)
         if not self.realtime and k >= 1:
             for v, cmd in self._wait_commands(t):
-                v.session.set_command(cmd)
+                v.apply(cmd)
         limit = self.setup.sim.divergence_error
         for v in self.vehicles:
             self._publish_disturbance(v, t)
@@ -653,7 +805,8 @@ class SimNode:
 
         def missing() -> list[Vehicle]:
             return [v for v in self.vehicles
-                    if v.latest is None or v.latest[0] < t - STAMP_TOL]
+                    if (v.latest is None or v.latest[0] < t - STAMP_TOL)
+                    and not (v.px4 is not None and v.px4.stream_lost)]
 
         t0 = time.monotonic()
         resend = t0 + cfg.clock_republish
@@ -664,13 +817,20 @@ class SimNode:
             now = time.monotonic()
             if now > deadline:
                 late = [v for v in waiting if v.commands_used > 0]
+                for v in [v for v in late if v.px4 is not None]:
+                    # a PX4 controller that stops streaming is the double's watchdog's case
+                    v.px4.stream_lost = True
+                    self.node.get_logger().warning(
+                        f"no PX4 setpoint for t = {t:.6f} s within {cfg.command_timeout} s: "
+                        "going on without (the offboard watchdog decides)")
+                late = [v for v in late if v.px4 is None]
                 if late:
                     v = late[0]
                     last = "none" if v.latest is None else f"{v.latest[0]:.6f} s"
                     raise ProtocolError(
                         f"no {v.sub_cmd.topic_name} stamped >= {t:.6f} s within "
                         f"{cfg.command_timeout} s (last stamp: {last})")
-                for v in waiting:
+                for v in [v for v in waiting if v.commands_used == 0]:
                     v.unanswered_ticks += 1
                     if v.unanswered_ticks > cfg.startup.max_unanswered_ticks:
                         raise ProtocolError(
@@ -797,6 +957,8 @@ class SimNode:
                 out[key] = sum(vals) if key == "commands_received_behind" else max(vals)
         if len(self.vehicles) > 1 or self.vehicles[0].name:
             out["vehicles"] = per
+        elif self.vehicles[0].px4 is not None:
+            out["px4"] = per[""]["px4"]
         return out
 
 
