@@ -208,7 +208,7 @@ def test_a_params_file_keyed_for_any_namespace_applies_under_one(tmp_path: Path)
         assert node.get_fully_qualified_name() == f"/uav1/{ifc.CONTROLLER_NODE}"
         assert node.get_parameter("network.n").value == 512
         assert node._sub.topic_name == ifc.resolve(ifc.POSE.name, "/uav1")
-        assert node._record.topic_name == ifc.resolve(ifc.WRENCH.name, "/uav1")
+        assert node._si_record.topic_name == ifc.resolve(ifc.WRENCH.name, "/uav1")
         start_poses(r)  # the rig's peer is under /uav1 too: it hears the vehicle's commands
 
 

@@ -277,10 +277,11 @@ class ControllerNode(Node):
         # the command channel (parameter output); cmd/wrench is published with every output
         ctx = OutputContext(self, t, self._vehicle_profile, s.node.control_rate,
                             self._loop.controller.board_damping)
-        self._record = WrenchOutput(ctx)
+        self._si_record = WrenchOutput(ctx)
         try:
-            self._output: Output = self._record if self._output_params.output == "wrench" \
-                else make_output(self._output_params.output, ctx)
+            name = self._output_params.output
+            self._output: Output = self._si_record if name == "wrench" \
+                else make_output(name, ctx)
         except ConfigError:
             self.destroy_node()
             raise
@@ -314,7 +315,7 @@ class ControllerNode(Node):
             f"trigger), reference {s.trajectory.name}, poses on {self._sub.topic_name} "
             f"({'NED' if s.node.mocap_is_ned else 'ENU'}, frame "
             f"{s.node.frame_id or 'any'!r}), output {self._output.name} (commands recorded on "
-            f"{self._record.topic_name}), status on {self._pub_status.topic_name}, clock "
+            f"{self._si_record.topic_name}), status on {self._pub_status.topic_name}, clock "
             f"{CLOCK.name + ' (use_sim_time)' if self._sim_time() else 'wall'}")
 
     def destroy_node(self) -> None:
@@ -529,9 +530,9 @@ class ControllerNode(Node):
 
     def _publish(self, stamp: Any, out: TickOutput) -> None:
         # the stack's channel first (the command's latency), then the SI record
-        if self._output is not self._record:
+        if self._output is not self._si_record:
             self._output.send(stamp, out)
-        self._record.send(stamp, out)
+        self._si_record.send(stamp, out)
         self._wrench_out = time.perf_counter()
         if out.reference is not None:
             msg = reference_to_msg(out.t, out.reference)
