@@ -18,6 +18,7 @@ namespace (:func:`find_topic`).
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Iterable
 from dataclasses import dataclass
 from fnmatch import fnmatchcase
@@ -153,7 +154,45 @@ STATUS = Topic("quadnn/status", "diagnostic_msgs/msg/DiagnosticArray", QoS(RELIA
                "the controller's diagnostics at 2 Hz")
 TICK = Topic("quadnn/tick", "sensor_msgs/msg/TimeReference", QoS(RELIABLE, 10),
              "at every command: header.stamp = the command's stamp, time_ref = stamp of the "
-             "newest pose it used, source = '<node> config <k>' (quadnn replay --check)")
+             "newest pose it used, source = '<node> config <k> requests <n>' (k live changes, "
+             "n requests applied so far; quadnn replay --check)")
+
+
+def tick_source(node: str, config: int, requests: int = 0, phase: str = "") -> str:
+    """``TimeReference.source`` of a tick: ``'<node> config <k> requests <n> phase <p>'``
+    (``phase`` only in a commanded flight)."""
+    head = f"{node} config {config} requests {requests}"
+    return f"{head} phase {phase}" if phase else head
+
+
+def parse_tick_source(text: str) -> tuple[int | None, int | None, str | None]:
+    """``(k live changes, n requests, phase)`` of a tick's source (None: not recorded; a bag
+    of an older node has ``'<node> config <k>'`` only)."""
+    words = str(text).split()
+    found: dict[str, str] = {}
+    for key, value in itertools.pairwise(words):
+        if key in ("config", "requests", "phase"):
+            found.setdefault(key, value)
+
+    def count(key: str) -> int | None:
+        v = found.get(key, "")
+        return int(v) if v.isdigit() else None
+
+    return count("config"), count("requests"), found.get("phase")
+
+
+GOAL = Topic("cmd/goal", "geometry_msgs/msg/PoseStamped", QoS(RELIABLE, 10),
+             "go-to goal of a commanded flight, world ENU (yaw from the orientation; "
+             "controller in)")
+TRAJECTORY = Topic("cmd/trajectory", "trajectory_msgs/msg/MultiDOFJointTrajectory",
+                   QoS(RELIABLE, 10),
+                   "a trajectory to fly from now: points with time_from_start, transforms[0] "
+                   "(world ENU), velocities and accelerations (world ENU; optional) "
+                   "(controller in)")
+REQUESTS = Topic("quadnn/requests", "diagnostic_msgs/msg/DiagnosticStatus", QoS(RELIABLE, 100),
+                 "every operator request of a commanded flight (service, goal, trajectory) "
+                 "with its answer: level OK accepted / WARN refused, name = action, message = "
+                 "the answer, values = index and arguments (quadnn replay --check)")
 GROUND_TRUTH = Topic("sim/ground_truth", "nav_msgs/msg/Odometry", QoS(RELIABLE, 100),
                      "the sim's true state at each control tick: pose world ENU, twist body FLU")
 DISTURBANCE = Topic("sim/disturbance", "geometry_msgs/msg/Vector3Stamped", QoS(RELIABLE, 100),
@@ -172,9 +211,19 @@ PARAMETER_EVENTS = Topic("/parameter_events", "rcl_interfaces/msg/ParameterEvent
 
 #: Every quadnn topic (the recorder's default ``topics``).
 TOPICS: tuple[Topic, ...] = (POSE, WRENCH, REFERENCE, DISTURBANCE_ESTIMATE, STATUS, TICK,
-                             GROUND_TRUTH, DISTURBANCE, SIM_STATUS, CLOCK, PARAMETER_EVENTS)
+                             REQUESTS, GOAL, TRAJECTORY, GROUND_TRUTH, DISTURBANCE, SIM_STATUS,
+                             CLOCK, PARAMETER_EVENTS)
 #: What the controller publishes (the closed loop's recorder waits for these first).
-CONTROLLER_OUTPUTS: tuple[Topic, ...] = (WRENCH, REFERENCE, DISTURBANCE_ESTIMATE, STATUS, TICK)
+CONTROLLER_OUTPUTS: tuple[Topic, ...] = (WRENCH, REFERENCE, DISTURBANCE_ESTIMATE, STATUS, TICK,
+                                         REQUESTS)
+
+# -- the controller's services (std_srvs/Trigger; relative to the node: ~/name) ----------------
+
+#: Flight-phase requests of ``flight: commanded``; each answers with the reason of a refusal.
+ARM_SERVICE, TAKEOFF_SERVICE, LAND_SERVICE, DISARM_SERVICE = "~/arm", "~/takeoff", "~/land", \
+    "~/disarm"
+#: ``~/start/<name>``: fly the named trajectory of ``reference.*`` (clelia, figure8, hover, ...).
+START_SERVICE_PREFIX = "~/start/"
 
 
 def by_name(name: str) -> Topic | None:
@@ -207,6 +256,11 @@ class TopicNames:
                       doc="sensor_msgs/TimeReference out at every command: header.stamp = the "
                           "command's stamp, time_ref = stamp of the newest pose it used (for "
                           "quadnn replay --check)")
+    goal: str = param(GOAL.name, doc="geometry_msgs/PoseStamped in: go-to goal (ENU)")
+    trajectory: str = param(TRAJECTORY.name,
+                            doc="trajectory_msgs/MultiDOFJointTrajectory in (ENU)")
+    requests: str = param(REQUESTS.name,
+                          doc="diagnostic_msgs/DiagnosticStatus out: each request and its answer")
 
 
 # -- PX4 over uXRCE-DDS (px4_msgs, PX4 release 1.16) -------------------------------------------
@@ -262,14 +316,18 @@ VEHICLE_BLOCK = "quadnn_vehicle"
 
 
 __all__ = [
+    "ARM_SERVICE",
     "BEST_EFFORT",
     "BODY",
     "CLOCK",
     "CONTROLLER_NODE",
     "CONTROLLER_OUTPUTS",
+    "DISARM_SERVICE",
     "DISTURBANCE",
     "DISTURBANCE_ESTIMATE",
+    "GOAL",
     "GROUND_TRUTH",
+    "LAND_SERVICE",
     "PARAMETER_EVENTS",
     "POSE",
     "PX4_MOCAP_ODOMETRY",
@@ -289,13 +347,17 @@ __all__ = [
     "REFERENCE",
     "RELIABLE",
     "REPLAY_NODE",
+    "REQUESTS",
     "SENSOR_DATA",
     "SIM_NODE",
     "SIM_STATUS",
+    "START_SERVICE_PREFIX",
     "STATUS",
+    "TAKEOFF_SERVICE",
     "TICK",
     "TOPICS",
     "TOPICS_PREFIX",
+    "TRAJECTORY",
     "TRANSIENT_LOCAL",
     "VEHICLE_BLOCK",
     "VOLATILE",
@@ -310,5 +372,7 @@ __all__ = [
     "key_matches",
     "namespace_of",
     "params_key",
+    "parse_tick_source",
     "resolve",
+    "tick_source",
 ]

@@ -12,8 +12,12 @@ had taken by then: those up to the stamp the node reported for that command on `
 (``sensor_msgs/TimeReference``: ``time_ref`` = stamp of the newest pose the command used), or, in a
 bag without that topic, those stamped up to ``t``. Live parameter changes recorded on
 ``/parameter_events`` for the node are applied in order, each before the first tick whose
-``/quadnn/tick`` counts it (``source = "quadnn_controller config K"``: K accepted changes so far),
-or before the first tick at or after its stamp in a bag without those counts. Each recomputed
+``/quadnn/tick`` counts it (``source = "quadnn_controller config K requests N ..."``: K
+accepted changes so far), or before the first tick at or after its stamp in a bag without those
+counts. The requests of a commanded flight (services, goals, trajectories) recorded on
+``/quadnn/requests`` are re-applied likewise, each before the first tick that counts it (N),
+at the node-clock time the node applied it, after the poses the node had taken by then (those
+stamped up to the newest one it names). Each recomputed
 command is compared field by field (``force.x/y/z``, ``torque.x/y/z`` of the ``WrenchStamped``,
 FLU) with the recorded one; a difference beyond ``atol + rtol |recorded|`` (defaults 1e-9 N or N m
 and 1e-9: the same code on the same inputs gives the same bits on one machine; the margin covers
@@ -64,6 +68,7 @@ from msg_bridge.interfaces import (
     key_matches,
     namespace_of,
     params_key,
+    parse_tick_source,
     resolve,
 )
 from quadnn_core.config import ConfigError, ParamSpec, flatten, from_mapping, specs
@@ -220,6 +225,17 @@ def _param_events(bag: Bag, node: str) -> list[tuple[int, dict[str, Any]]]:
     return out
 
 
+def _requests(bag: Bag, topic: str) -> list[Any]:
+    """The requests the node applied to its flight phases, in its order
+    (:class:`msg_bridge.commands.RequestRecord`)."""
+    if not bag.counts().get(topic, 0):
+        return []
+    from msg_bridge.commands import request_from_msg
+
+    recs = [request_from_msg(bag.decode(m)) for m in bag.messages([topic])]
+    return sorted((r for r in recs if r.index is not None), key=lambda r: r.index)
+
+
 # -- the check ----------------------------------------------------------------------------------
 
 @dataclass(frozen=True)
@@ -348,14 +364,14 @@ def check_bag(path: Path | str, *, overrides: Mapping[str, Any] | None = None,
     loop = ControlLoop.from_settings(settings)
     # which poses each tick had: the node's /quadnn/tick (exact), else their stamps (lockstep)
     # per tick, in the node's order: (stamp ns, newest pose stamp ns, live changes accepted)
-    ticks: list[tuple[int, int, int | None]] = []
+    ticks: list[tuple[int, int, int | None, int | None]] = []
     if bag.counts().get(topics.tick, 0):
         for m in bag.messages([topics.tick]):
             tick = bag.decode(m)
             ref = tick.time_ref
-            head, _, k = str(tick.source).rpartition(" config ")
+            version, n_req, _phase = parse_tick_source(tick.source)
             ticks.append((m.publish_time, int(ref.sec) * 1_000_000_000 + int(ref.nanosec),
-                          int(k) if head and k.isdigit() else None))
+                          version, n_req))
         ticks.sort(key=lambda x: x[0])  # stable: ticks sharing a stamp keep the node's order
     else:
         report.notes.append(f"note: no {topics.tick} in the bag: each tick is taken to have "
@@ -367,17 +383,38 @@ def check_bag(path: Path | str, *, overrides: Mapping[str, Any] | None = None,
     if not (len(ticks) == len(wrenches)
             and all(tk[0] == wm.publish_time for tk, wm in zip(ticks, wrenches, strict=True))):
         by_stamp = {tk[0]: tk for tk in ticks}
-        ticks = [by_stamp.get(wm.publish_time, (wm.publish_time, wm.publish_time, None))
+        ticks = [by_stamp.get(wm.publish_time, (wm.publish_time, wm.publish_time, None, None))
                  for wm in wrenches]
     names = {"block": set(block_names()), "structural": structural_names(),
              "estimator": set(estimator_names())}
+    requests = _requests(bag, topics.requests)
+    if requests:
+        report.notes.append(f"applying {len(requests)} recorded request(s) "
+                            f"({', '.join(sorted({r.action for r in requests}))})")
     j = 0
     t_prev = 0  # ns, the previous tick: the node took these poses between it and this one
+
+    def feed(upto: int, t_ns: int) -> None:
+        """The poses the node had taken by ``t_ns`` (those stamped up to ``upto``)."""
+        nonlocal j, t_prev
+        while j < len(poses) and poses[j].publish_time <= upto:
+            m = poses[j]
+            msg = bag.decode(m)
+            stamp, p, q = pose_from_msg(msg, ned=loop.settings.node.mocap_is_ned)
+            # the node's clock at the receipt: the recorder's receive time if on the stamps'
+            # clock, kept between the previous tick and this one (the node took the pose
+            # then; the recorder's clock may lag or lead the node's)
+            now = m.log_time if abs(m.log_time - m.publish_time) < SAME_CLOCK_NS else \
+                m.publish_time
+            t_prev = min(max(now, t_prev), t_ns)
+            loop.on_pose(t_prev * 1e-9, stamp, p, q, msg.header.frame_id)
+            j += 1
+
     # live changes: by the node's count on /quadnn/tick when it has one (exact: the i-th
     # recorded change is applied before the first tick that counts it), else by stamp
     base: int | None = None
     applied = 0
-    for wm, (_t, upto, version) in zip(wrenches, ticks, strict=True):
+    for wm, (_t, upto, version, n_req) in zip(wrenches, ticks, strict=True):
         t_ns = wm.publish_time
         if base is None and version is not None:  # changes before the bag's first tick
             early = sum(1 for e in events if e[0] < t_ns)
@@ -391,18 +428,16 @@ def check_bag(path: Path | str, *, overrides: Mapping[str, Any] | None = None,
             new = settings_from_values(values, source=source)
             loop.reconfigure(new, set(change), block_names=names["block"],
                              structural=names["structural"], estimator_names=names["estimator"])
-        while j < len(poses) and poses[j].publish_time <= upto:
-            m = poses[j]
-            msg = bag.decode(m)
-            stamp, p, q = pose_from_msg(msg, ned=loop.settings.node.mocap_is_ned)
-            # the node's clock at the receipt: the recorder's receive time if on the stamps'
-            # clock, kept between the previous tick and this one (the node took the pose
-            # then; the recorder's clock may lag or lead the node's)
-            now = m.log_time if abs(m.log_time - m.publish_time) < SAME_CLOCK_NS else \
-                m.publish_time
-            t_prev = min(max(now, t_prev), t_ns)
-            loop.on_pose(t_prev * 1e-9, stamp, p, q, msg.header.frame_id)
-            j += 1
+        # requests: each after the poses the node had taken then, at the node's time
+        while requests and (requests[0].index < n_req if n_req is not None
+                            else requests[0].t <= t_ns * 1e-9):
+            rec = requests.pop(0)
+            rec_ns = round(rec.t * 1e9)
+            if rec.pose_ns is not None:
+                feed(rec.pose_ns, rec_ns)
+            loop.request(rec.t, rec.action, **rec.args)
+            loop.take_events()
+        feed(upto, t_ns)
         t_prev = max(t_prev, t_ns)
         t = t_ns * 1e-9  # the node's own expression for its clock
         out: TickOutput | None = loop.tick(t)

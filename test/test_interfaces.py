@@ -30,10 +30,10 @@ def test_the_topics_carry_the_qos_of_docs_design_section_7() -> None:
     assert (ifc.POSE.qos.reliability, ifc.POSE.qos.depth) == (ifc.BEST_EFFORT, 10)
     assert (ifc.WRENCH.qos.reliability, ifc.WRENCH.qos.depth) == (ifc.RELIABLE, 1)
     for t in (ifc.GROUND_TRUTH, ifc.DISTURBANCE, ifc.CLOCK, ifc.PARAMETER_EVENTS, ifc.TICK,
-              ifc.SIM_STATUS):
+              ifc.SIM_STATUS, ifc.GOAL, ifc.TRAJECTORY, ifc.REQUESTS):
         assert t.qos.reliability == ifc.RELIABLE, t.name
     assert {t.qos.durability for t in ifc.TOPICS} == {ifc.VOLATILE}
-    assert len({t.name for t in ifc.TOPICS}) == len(ifc.TOPICS) == 11
+    assert len({t.name for t in ifc.TOPICS}) == len(ifc.TOPICS) == 14
     assert all(ifc.by_name(t.name) is t for t in ifc.TOPICS) and ifc.by_name("/chatter") is None
     # ... a resolved name finds its topic, in the root namespace or under one
     assert ifc.by_name(ifc.resolve(ifc.POSE.name)) is ifc.POSE
@@ -87,11 +87,13 @@ def test_params_file_keys_match_node_names_as_rcl_does(key: str, fqn: str, appli
 
 def test_the_controller_topic_parameters_default_to_the_interface_names() -> None:
     want = {"pose": ifc.POSE, "wrench": ifc.WRENCH, "reference": ifc.REFERENCE,
-            "disturbance": ifc.DISTURBANCE_ESTIMATE, "status": ifc.STATUS, "tick": ifc.TICK}
+            "disturbance": ifc.DISTURBANCE_ESTIMATE, "status": ifc.STATUS, "tick": ifc.TICK,
+            "goal": ifc.GOAL, "trajectory": ifc.TRAJECTORY, "requests": ifc.REQUESTS}
     got = {s.key: s.default for s in specs(ifc.TopicNames)}
     assert got == {k: t.name for k, t in want.items()}
     assert all(s.doc for s in specs(ifc.TopicNames))
-    assert {t.name for t in ifc.CONTROLLER_OUTPUTS} == set(got.values()) - {ifc.POSE.name}
+    inputs = {ifc.POSE.name, ifc.GOAL.name, ifc.TRAJECTORY.name}
+    assert {t.name for t in ifc.CONTROLLER_OUTPUTS} == set(got.values()) - inputs
 
 
 @pytest.mark.parametrize(("kwargs", "fragment"), [

@@ -38,7 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from quadnn_core.control.phases import Commander, Phase, PhaseTransition, Reply
-from quadnn_core.control.settings import NODE_NAME, LoopParams, Settings
+from quadnn_core.control.settings import FLIGHT_COMMANDED, NODE_NAME, LoopParams, Settings
 from quadnn_core.controllers.base import Controller, Diagnostics
 from quadnn_core.controllers.registry import make_controller
 from quadnn_core.estimation import REASONS, RESET_REASONS, EstimatorState, PoseEstimator
@@ -187,9 +187,15 @@ class ControlLoop:
 
     @classmethod
     def from_settings(cls, settings: Settings) -> ControlLoop:
-        """The node's stack for one validated configuration."""
-        return cls(make_controller(settings.node.controller, settings.block, source=NODE_NAME),
-                   settings.trajectory, settings.loop_params(), settings=settings)
+        """The node's stack for one validated configuration (``flight: commanded``: with
+        flight phases over the named trajectories of ``reference.*``)."""
+        ctrl = make_controller(settings.node.controller, settings.block, source=NODE_NAME)
+        commander = None
+        if settings.node.flight == FLIGHT_COMMANDED:
+            commander = Commander(settings.phases, _hover_thrust(ctrl),
+                                  dict(settings.trajectories))
+        return cls(ctrl, settings.trajectory, settings.loop_params(), settings=settings,
+                   commander=commander)
 
     # -- inputs --------------------------------------------------------------------------------
     def check_clock(self, now: float) -> bool:
@@ -518,6 +524,10 @@ class ControlLoop:
         if names & estimator_names or "mocap_is_ned" in names:
             self._rebuild_estimator(keep=old.node.mocap_is_ned == new.node.mocap_is_ned)
         self.failsafe.params = new.failsafe  # keeps its mode, hover thrust and counters
+        if self.commander is not None:  # new limits apply to the next plan
+            self.commander.params = new.phases
+            self.commander.trajectories = dict(new.trajectories)
+            self.commander.hover_thrust = _hover_thrust(self.controller)
 
     def _rebuild_controller(self, s: Settings, *, structural: bool) -> None:
         snapshot = self.controller.snapshot()
@@ -552,6 +562,17 @@ class ControlLoop:
         return out
 
     # -- health --------------------------------------------------------------------------------
+    def _phase_status(self) -> dict[str, object]:
+        """``phase`` (``fixed``: no flight phases), ``airborne`` and the newest transition."""
+        cm = self.commander
+        if cm is None:
+            return {"phase": "fixed"}
+        last = self.phase_transitions[-1] if self.phase_transitions else None
+        return {"phase": cm.phase.value, "airborne": cm.airborne,
+                "phase.transitions": self.n_phase_transitions,
+                "phase.last_transition": "none" if last is None else
+                f"{last.old.value} -> {last.new.value} at t = {last.t:.3f} s: {last.reason}"}
+
     def status(self, now: float) -> LoopStatus:
         """The stack's health at ``now`` (s): what the node publishes on its status topic."""
         est = self.estimator.state
@@ -600,6 +621,7 @@ class ControlLoop:
             "projection_active": bool(diag.projection_active),
             "adaptation_frozen": self.frozen or fs.mode is not Mode.NOMINAL,
             "adaptive_resets": self.n_adaptive_resets,
+            **self._phase_status(),
         }
         since = "" if last_tr is None else f" since t = {last_tr.t:.3f} s ({last_tr.reason})"
         new_substitution = self.n_substituted > self._n_substituted_seen
@@ -615,7 +637,15 @@ class ControlLoop:
             return LoopStatus("warn", f"command replaced: {self.last_substitution}", values)
         if stale:
             return LoopStatus("warn", f"mocap stale: last pose {age:.3f} s old", values)
+        if self.commander is not None and not self.commander.law_runs:
+            return LoopStatus("ok", f"on the floor ({self.commander.phase.value})", values)
         return LoopStatus("ok", "flying", values)
+
+
+def _hover_thrust(controller: Controller) -> float:
+    """The law's model weight ``m g`` (N): the scale of the ARMED idle command."""
+    model = controller.model
+    return float(model.mass * model.gravity)
 
 
 def _opt_float(v: object) -> float | None:

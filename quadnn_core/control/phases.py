@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from quadnn_core.config import param
+from quadnn_core.config import ConfigError, param
 from quadnn_core.trajectories.base import Trajectory
 from quadnn_core.trajectories.segments import (
     Piecewise,
@@ -101,10 +101,19 @@ class PhaseParams:
                                   doc="touchdown: all three conditions held this long")
     arm_max_speed: float = param(0.1, unit="m/s", lo=0.0, lo_open=True,
                                  doc="arm only at rest: estimated speed below this")
+    track_duration: float = param(0.0, unit="s", lo=0.0,
+                                  doc="a named trajectory started without a duration (the "
+                                      "node's ~/start/<name>): flown this long, then a brake to "
+                                      "a hover; 0: until the next request")
     fence_min: tuple[float, float, float] = param(
         (-10.0, -10.0, -5.0), unit="m", length=3, doc="geofence box, NED lower corner")
     fence_max: tuple[float, float, float] = param(
         (10.0, 10.0, 0.5), unit="m", length=3, doc="geofence box, NED upper corner")
+
+    def __post_init__(self) -> None:
+        if not all(lo < hi for lo, hi in zip(self.fence_min, self.fence_max, strict=True)):
+            raise ConfigError("", "fence_max", f"{list(self.fence_max)} m: expected each "
+                                               f"above fence_min {list(self.fence_min)} m")
 
 
 @dataclass(frozen=True)

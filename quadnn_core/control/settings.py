@@ -15,7 +15,9 @@ Layout of the parameters (see the node's docstring for their meaning):
   :class:`FailsafeParams` at ``failsafe.``, :class:`OutputLimits` at ``limits.`` (the node's
   ``topics.*`` are an interface, not a setting: ``msg_bridge.interfaces.TopicNames``);
 - the reference: ``reference.type`` and, flat under ``reference.``, the union of every
-  trajectory's fields (:func:`reference_specs`).
+  trajectory's fields (:func:`reference_specs`);
+- the flight phases' limits: :class:`~quadnn_core.control.phases.PhaseParams` at ``phases.``
+  (used with ``flight: commanded``).
 """
 
 from __future__ import annotations
@@ -23,9 +25,11 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from functools import partial
 from typing import Any, TypeVar
 
 from quadnn_core.config import ConfigError, ParamSpec, from_mapping, param, specs
+from quadnn_core.control.phases import PhaseParams
 from quadnn_core.controllers.registry import CONTROLLERS, REGISTRY, param_groups
 from quadnn_core.estimation import EstimatorParams
 from quadnn_core.failsafe import FailsafeParams
@@ -45,6 +49,9 @@ ESTIMATOR_PREFIX = "estimator."
 FAILSAFE_PREFIX = "failsafe."
 LIMITS_PREFIX = "limits."
 REFERENCE_PREFIX = "reference."
+PHASES_PREFIX = "phases."
+#: ``flight`` values: the paper's fixed trajectory from the first pose, or flight phases.
+FLIGHT_FIXED, FLIGHT_COMMANDED = "fixed", "commanded"
 
 
 @dataclass(frozen=True)
@@ -70,6 +77,10 @@ class NodeConfig:
                              "command before it publishes the next frame)")
     pose_wait: float = param(0.015, unit="s", lo=0.0, hi=1.0,
                              doc="trigger pose: longest wait for a pose after a tick is due")
+    flight: str = param(FLIGHT_FIXED, choices=(FLIGHT_FIXED, FLIGHT_COMMANDED),
+                        doc="fixed: fly reference.type from the first pose; commanded: wait on "
+                            "the floor for ~/arm, ~/takeoff, goals, trajectories, ~/land "
+                            "(fixed at start-up)")
     frame_id: str = param(WORLD_FRAME,
                           doc="header.frame_id the poses must carry (others are rejected as "
                               "frame_id); '' accepts any")
@@ -114,6 +125,9 @@ class Settings:
     limits: OutputLimits
     block: Mapping[str, Any]  # the controller params block, nested as in controller.yaml
     trajectory: Trajectory
+    phases: PhaseParams = dataclasses.field(default_factory=PhaseParams)
+    #: every trajectory type built from ``reference.*``, by name (``~/start/<name>``)
+    trajectories: Mapping[str, Trajectory] = dataclasses.field(default_factory=dict)
 
     def loop_params(self) -> LoopParams:
         """The control stack's settings (:class:`~quadnn_core.control.loop.ControlLoop`)."""
@@ -194,7 +208,8 @@ def all_specs() -> dict[str, ParamSpec]:
     groups: list[tuple[str, type]] = [
         *block_classes(), ("", NodeConfig),
         (ESTIMATOR_PREFIX, EstimatorParams), (FAILSAFE_PREFIX, FailsafeParams),
-        (LIMITS_PREFIX, OutputLimits), (REFERENCE_PREFIX, ReferenceSelect)]
+        (LIMITS_PREFIX, OutputLimits), (REFERENCE_PREFIX, ReferenceSelect),
+        (PHASES_PREFIX, PhaseParams)]
     for prefix, cls in groups:
         for s in specs(cls):
             out[f"{prefix}{s.key}"] = s
@@ -256,9 +271,12 @@ def build_settings(value: Callable[[str], Any]) -> Settings:
         law.config(block, source=NODE_NAME)
     kind = _prefixed(REFERENCE_PREFIX,
                      lambda: _read(ReferenceSelect, REFERENCE_PREFIX, get)).type
-    fields = {s.key: get(f"{REFERENCE_PREFIX}{s.key}") for s in specs(TRAJECTORIES[kind])}
-    traj = _prefixed(REFERENCE_PREFIX, lambda: make_trajectory(kind, fields))
-    return Settings(node, est, fs, limits, block, traj)
+    # every type built and validated: a live change may select it, ~/start/<name> flies it
+    named = {name: _prefixed(REFERENCE_PREFIX, partial(
+        make_trajectory, name, {s.key: get(f"{REFERENCE_PREFIX}{s.key}") for s in specs(cls)}))
+        for name, cls in TRAJECTORIES.items()}
+    phases = _prefixed(PHASES_PREFIX, lambda: _read(PhaseParams, PHASES_PREFIX, get))
+    return Settings(node, est, fs, limits, block, named[kind], phases, named)
 
 
 def settings_from_values(values: Mapping[str, Any], *, source: str = NODE_NAME) -> Settings:
@@ -280,7 +298,10 @@ def settings_from_values(values: Mapping[str, Any], *, source: str = NODE_NAME) 
 
 
 __all__ = [
+    "FLIGHT_COMMANDED",
+    "FLIGHT_FIXED",
     "NODE_NAME",
+    "PHASES_PREFIX",
     "LoopParams",
     "NodeConfig",
     "ReferenceSelect",

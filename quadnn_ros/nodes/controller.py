@@ -106,6 +106,7 @@ import sys
 import time
 from collections import deque
 from collections.abc import Mapping, Sequence
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -120,19 +121,35 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import TimeReference
 from std_srvs.srv import SetBool, Trigger
+from trajectory_msgs.msg import MultiDOFJointTrajectory
 
+from msg_bridge.commands import (
+    RequestRecord,
+    goal_from_msg,
+    request_to_msg,
+    trajectory_from_msg,
+)
 from msg_bridge.interfaces import (
+    ARM_SERVICE,
     CLOCK,
     CONTROLLER_NODE,
+    DISARM_SERVICE,
     DISTURBANCE_ESTIMATE,
+    GOAL,
+    LAND_SERVICE,
     POSE,
     REFERENCE,
+    REQUESTS,
+    START_SERVICE_PREFIX,
     STATUS,
+    TAKEOFF_SERVICE,
     TICK,
     TOPICS_PREFIX,
+    TRAJECTORY,
     WRENCH,
     TopicNames,
     params_key,
+    tick_source,
 )
 from msg_bridge.messages import (
     pose_from_msg,
@@ -142,11 +159,13 @@ from msg_bridge.messages import (
 )
 from quadnn_core.config import ConfigError, ParamSpec, coerce, flatten, specs
 from quadnn_core.control.loop import ControlLoop, Event, TickOutput, fmt
+from quadnn_core.control.phases import PhaseParams, Reply
 from quadnn_core.control.settings import (
     ESTIMATOR_PREFIX,
     FAILSAFE_PREFIX,
     LIMITS_PREFIX,
     NODE_NAME,
+    PHASES_PREFIX,
     REFERENCE_PREFIX,
     STALE_DEFAULT,
     NodeConfig,
@@ -284,11 +303,15 @@ class ControllerNode(Node):
         # source = "<node> config <k>": k accepted live changes so far (replay --check applies
         # the recorded /parameter_events by it)
         self._config_version = 0
-        self._tick_msg = TimeReference(source=f"{NODE_NAME} config 0")
+        self._n_requests = 0  # requests applied to the flight phases (counted on quadnn/tick)
+        self._tick_phase = ""  # the phase the tick source names
+        self._n_refused_inputs = 0  # malformed goals and trajectories
+        self._tick_msg = TimeReference(source=tick_source(NODE_NAME, 0))
         self._wrench_out = 0.0  # wall time the last wrench publish returned
         self._newest_pose_stamp: Any = None  # header.stamp (Time) of the newest accepted pose
         self._srv_reset = self.create_service(Trigger, "~/reset", self._on_reset)
         self._srv_adapt = self.create_service(SetBool, "~/set_adaptation", self._on_set_adaptation)
+        self._create_flight_interface(t, quiet_pub)
         self._timer = self.create_timer(1.0 / s.node.control_rate, self._on_timer)
         # trigger pose: fires pose_wait after a tick fell due if no pose came (else cancelled)
         self._fallback = self.create_timer(max(s.node.pose_wait, 1e-4), self._on_fallback)
@@ -319,6 +342,7 @@ class ControllerNode(Node):
         self._declare(FailsafeParams, FAILSAFE_PREFIX)
         self._declare(OutputLimits, LIMITS_PREFIX)
         self._declare(ReferenceSelect, REFERENCE_PREFIX)
+        self._declare(PhaseParams, PHASES_PREFIX)
         for key, (spec, users) in reference_specs().items():
             name = f"{REFERENCE_PREFIX}{key}"
             d = descriptor(spec, name)
@@ -384,6 +408,10 @@ class ControllerNode(Node):
                               else self.get_parameter(name).value)
 
     def _validate_change(self, params: list[Parameter]) -> SetParametersResult:
+        if any(p.name == "flight" for p in params):
+            reason = "flight is fixed at start-up (restart the node to change it)"
+            self.get_logger().warning(f"parameter change refused: {reason}")
+            return SetParametersResult(successful=False, reason=reason)
         try:
             self.load_settings({p.name: p.value for p in params})
         except ConfigError as exc:
@@ -397,7 +425,7 @@ class ControllerNode(Node):
         old, new = self._settings, self.load_settings()
         self._settings = new
         self._config_version += 1
-        self._tick_msg.source = f"{NODE_NAME} config {self._config_version}"
+        self._update_tick_source()
         self._loop.reconfigure(new, names, block_names=self._block_names,
                                structural=self._structural,
                                estimator_names=self._estimator_names)
@@ -521,6 +549,9 @@ class ControllerNode(Node):
             msg = vector_to_msg(out.t, out.d_hat)
             msg.header.stamp = stamp
             self._pub_dist.publish(msg)
+        if out.phase is not None and out.phase.value != self._tick_phase:
+            self._tick_phase = out.phase.value
+            self._update_tick_source()
         if self._newest_pose_stamp is not None:
             tick = self._tick_msg
             tick.header.stamp = stamp
@@ -574,6 +605,113 @@ class ControllerNode(Node):
         response.message = "adaptation frozen" if self._loop.frozen else "adaptation running"
         self.get_logger().info(response.message)
         return response
+
+    # -- commanded flight ------------------------------------------------------------------------
+    def _create_flight_interface(self, t: TopicNames, quiet_pub: PublisherEventCallbacks) -> None:
+        """The services, goal and trajectory topics of a commanded flight and the request
+        record (with ``flight: fixed`` they answer with the refusal)."""
+        self._pub_requests = self.create_publisher(DiagnosticStatus, t.requests,
+                                                   profile(REQUESTS), event_callbacks=quiet_pub)
+        self._srv_arm = self.create_service(Trigger, ARM_SERVICE, self._on_arm)
+        self._srv_takeoff = self.create_service(Trigger, TAKEOFF_SERVICE, self._on_takeoff)
+        self._srv_land = self.create_service(Trigger, LAND_SERVICE, self._on_land)
+        self._srv_disarm = self.create_service(Trigger, DISARM_SERVICE, self._on_disarm)
+        self._srv_start = [self.create_service(Trigger, f"{START_SERVICE_PREFIX}{name}",
+                                               partial(self._on_start, name))
+                           for name in self._settings.trajectories]
+        self._sub_goal = self.create_subscription(PoseStamped, t.goal, self._on_goal,
+                                                  profile(GOAL))
+        self._sub_trajectory = self.create_subscription(
+            MultiDOFJointTrajectory, t.trajectory, self._on_trajectory, profile(TRAJECTORY))
+
+    def _update_tick_source(self) -> None:
+        self._tick_msg.source = tick_source(NODE_NAME, self._config_version, self._n_requests,
+                                            self._tick_phase)
+
+    def request(self, action: str, **args: Any) -> Reply:
+        """Apply a request now, at the node clock, on the newest poses (taken first), and
+        record it with the stamp of the newest pose taken: ``quadnn replay --check`` feeds the
+        poses up to that stamp, then re-applies it at the same time."""
+        self._drain_poses(POSE_QUEUE_DEPTH)
+        t = self._now()[1]
+        reply = self._loop.request(t, action, **args)
+        commanded = self._loop.commander is not None
+        self._record(self._n_requests if commanded else None, t, action, args, reply)
+        if commanded:
+            self._n_requests += 1
+            self._update_tick_source()
+        self._log_events()
+        return reply
+
+    def _record(self, index: int | None, t: float, action: str, args: Mapping[str, Any],
+                reply: Reply) -> None:
+        st = self._newest_pose_stamp
+        pose_ns = None if st is None else int(st.sec) * 1_000_000_000 + int(st.nanosec)
+        self._pub_requests.publish(request_to_msg(
+            RequestRecord(index, t, action, dict(args), reply.ok, reply.message, pose_ns)))
+
+    def _answer(self, response: Trigger.Response, action: str, **args: Any) -> Trigger.Response:
+        reply = self.request(action, **args)
+        response.success, response.message = reply.ok, reply.message
+        return response
+
+    def _on_arm(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        """``~/arm``. A flight stack's arming handshake goes before the commander's arm."""
+        return self._answer(response, "arm")
+
+    def _on_takeoff(self, request: Trigger.Request,
+                    response: Trigger.Response) -> Trigger.Response:
+        """``~/takeoff`` to ``phases.takeoff_height``."""
+        return self._answer(response, "takeoff")
+
+    def _on_land(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        return self._answer(response, "land")
+
+    def _on_disarm(self, request: Trigger.Request,
+                   response: Trigger.Response) -> Trigger.Response:
+        return self._answer(response, "disarm")
+
+    def _on_start(self, name: str, request: Trigger.Request,
+                  response: Trigger.Response) -> Trigger.Response:
+        """``~/start/<name>``: the named trajectory of ``reference.*`` for
+        ``phases.track_duration`` s (0: until the next request)."""
+        duration = self._settings.phases.track_duration
+        return self._answer(response, "track", trajectory=name,
+                            duration=duration if duration > 0.0 else None)
+
+    def _refuse_input(self, action: str, why: str) -> None:
+        """A malformed goal or trajectory: refused before the flight phases see it."""
+        t = self._now()[1]
+        self.get_logger().warning(f"{action} refused: {why}")
+        self._record(None, t, action, {}, Reply(False, f"{action} refused: {why}"))
+        self._n_refused_inputs += 1
+
+    def _frame_ok(self, action: str, frame_id: str) -> bool:
+        want = self._settings.node.frame_id
+        if not want or frame_id == want:
+            return True
+        self._refuse_input(action, f"header.frame_id {frame_id!r}, expected {want!r}")
+        return False
+
+    def _on_goal(self, msg: PoseStamped) -> None:
+        if not self._frame_ok("goto", msg.header.frame_id):
+            return
+        try:
+            goal, yaw = goal_from_msg(msg)
+        except ValueError as exc:
+            self._refuse_input("goto", str(exc))
+            return
+        self.request("goto", goal=goal, yaw=yaw)
+
+    def _on_trajectory(self, msg: MultiDOFJointTrajectory) -> None:
+        if not self._frame_ok("track", msg.header.frame_id):
+            return
+        try:
+            path = trajectory_from_msg(msg)
+        except ValueError as exc:
+            self._refuse_input("track", str(exc))
+            return
+        self.request("track", trajectory=path)
 
 
 def precheck_params_files(argv: list[str]) -> None:
