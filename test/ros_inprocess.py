@@ -158,6 +158,8 @@ class InProcessRig:
 
         # rclpy's generator raises TimeoutException once after handing out the last ready
         # callback of a wait, without waiting again: idle is a fresh wait that finds nothing
+        # (an async callback awaiting a future is handed out at every wait: resuming it is
+        # not progress)
         n, empty = 0, 0
         while empty < 2:
             try:
@@ -165,10 +167,13 @@ class InProcessRig:
             except TimeoutException:
                 empty += 1
                 continue
-            empty = 0
             handler()
             if handler.exception() is not None:
                 raise handler.exception()
+            if not handler.done():  # a coroutine callback still awaiting: not progress
+                empty += 1
+                continue
+            empty = 0
             n += 1
             if n >= limit:
                 raise AssertionError(f"still busy after {limit} callbacks")

@@ -114,6 +114,7 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, Vector3Stamped
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
@@ -639,10 +640,15 @@ class ControllerNode(Node):
         record (with ``flight: fixed`` they answer with the refusal)."""
         self._pub_requests = self.create_publisher(DiagnosticStatus, t.requests,
                                                    profile(REQUESTS), event_callbacks=quiet_pub)
-        self._srv_arm = self.create_service(Trigger, ARM_SERVICE, self._on_arm)
+        # ~/arm and ~/disarm await the flight stack's answer: in their own callback group, so
+        # that the ticks (the heartbeat) and the stack's status run while they wait
+        stack_group = MutuallyExclusiveCallbackGroup()
+        self._srv_arm = self.create_service(Trigger, ARM_SERVICE, self._on_arm,
+                                            callback_group=stack_group)
         self._srv_takeoff = self.create_service(Trigger, TAKEOFF_SERVICE, self._on_takeoff)
         self._srv_land = self.create_service(Trigger, LAND_SERVICE, self._on_land)
-        self._srv_disarm = self.create_service(Trigger, DISARM_SERVICE, self._on_disarm)
+        self._srv_disarm = self.create_service(Trigger, DISARM_SERVICE, self._on_disarm,
+                                               callback_group=stack_group)
         self._srv_start = [self.create_service(Trigger, f"{START_SERVICE_PREFIX}{name}",
                                                partial(self._on_start, name))
                            for name in self._settings.trajectories]

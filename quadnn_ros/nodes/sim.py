@@ -444,7 +444,10 @@ class Px4Link:
         self.sub_rates = sub(VehicleRatesSetpoint, PX4_RATES_SETPOINT, self._on_rates)
         self.sub_thrust = sub(VehicleThrustSetpoint, PX4_THRUST_SETPOINT, self._on_thrust)
         self.sub_torque = sub(VehicleTorqueSetpoint, PX4_TORQUE_SETPOINT, self._on_torque)
-        self.sub_cmd = sub(VehicleCommand, PX4_VEHICLE_COMMAND, self._on_command)
+        # commands come in bursts (offboard, then arm): PX4 queues 8 (ORB_QUEUE_LENGTH)
+        self.sub_cmd = node.create_subscription(
+            VehicleCommand, PX4_VEHICLE_COMMAND.name, self._on_command,
+            profile(PX4_VEHICLE_COMMAND, depth=VehicleCommand.ORB_QUEUE_LENGTH))
         self.pub_status = node.create_publisher(VehicleStatus, PX4_VEHICLE_STATUS.name,
                                                 profile(PX4_VEHICLE_STATUS))
         self.pub_ack = node.create_publisher(VehicleCommandAck, PX4_VEHICLE_COMMAND_ACK.name,

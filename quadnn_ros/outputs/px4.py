@@ -93,16 +93,19 @@ class Px4Output:
         self.sub_status = ctx.node.create_subscription(
             VehicleStatus, PX4_VEHICLE_STATUS.name, self._on_status,
             profile(PX4_VEHICLE_STATUS), event_callbacks=sub_cb)
+        # PX4 acks both commands at once: queue them (VehicleCommandAck's ORB_QUEUE_LENGTH)
         self.sub_ack = ctx.node.create_subscription(
             VehicleCommandAck, PX4_VEHICLE_COMMAND_ACK.name, self._on_ack,
-            profile(PX4_VEHICLE_COMMAND_ACK), event_callbacks=sub_cb)
+            profile(PX4_VEHICLE_COMMAND_ACK, depth=VehicleCommandAck.ORB_QUEUE_LENGTH),
+            event_callbacks=sub_cb)
         self.streaming = False
         self.heartbeats = 0  # published since start
         self.stop_reason = ""
         self.status: VehicleStatus | None = None
         self.status_heard: float | None = None
         self.last_refusal = ""
-        # the pending request: (want_armed, future, node-clock deadline, commands awaiting ack)
+        # the pending request: (want_armed, future, node-clock deadline, commands sent); an ack
+        # refuses it, only VehicleStatus confirms it
         self._pending: tuple[bool, Future, float, set[int]] | None = None
         # checks a pending request's deadline when no tick runs (before the first pose)
         self._timer = ctx.node.create_timer(0.1, self._check_deadline)
@@ -190,11 +193,9 @@ class Px4Output:
     def _on_ack(self, msg: VehicleCommandAck) -> None:
         if self._pending is None or int(msg.command) not in self._pending[3]:
             return
-        if int(msg.result) != VehicleCommandAck.VEHICLE_CMD_RESULT_ACCEPTED:
+        if int(msg.result) not in (VehicleCommandAck.VEHICLE_CMD_RESULT_ACCEPTED,
+                                   VehicleCommandAck.VEHICLE_CMD_RESULT_IN_PROGRESS):
             self._finish(ArmReply(False, f"PX4: {bridge.ack_text(msg)}"))
-            return
-        self._pending[3].discard(int(msg.command))
-        self._confirm()
 
     def _on_status(self, msg: VehicleStatus) -> None:
         self.status, self.status_heard = msg, self._now()[1]
@@ -203,7 +204,7 @@ class Px4Output:
     def _confirm(self) -> None:
         """Resolve the pending request once PX4's status shows what was asked."""
         p, st = self._pending, self.status
-        if p is None or st is None or p[3]:
+        if p is None or st is None:
             return
         armed, offboard = bridge.is_armed(st), bridge.is_offboard(st)
         if p[0] and armed and offboard:
@@ -221,9 +222,8 @@ class Px4Output:
                  if self.status is None else
                  f"VehicleStatus arming_state {self.status.arming_state}, nav_state "
                  f"{self.status.nav_state}")
-        waiting = f"; no ack for command(s) {sorted(p[3])}" if p[3] else ""
         self._finish(ArmReply(False, f"PX4 did not confirm within {ARM_TIMEOUT:g} s "
-                                     f"({heard}{waiting})"))
+                                     f"({heard}; commands sent: {sorted(p[3])})"))
 
     def stack_status(self) -> StackStatus | None:
         st = self.status
