@@ -45,12 +45,16 @@ def test_profile_is_complete_and_passes_the_nodes_validation(path: Path) -> None
     assert simc.limits == s.limits and simc.failsafe == s.failsafe
     # the controller's model is the airframe, and the board damping is the law's split
     assert (ctrl["model.mass"], tuple(ctrl["model.inertia"])) == (air.mass, air.inertia)
-    j1, j2, _ = air.inertia
-    Kd, d = ctrl["gains.K_d"], abs(ctrl["model.delta"])
-    want = (j1 * Kd[1] / d, j2 * Kd[0] / d, 0.0)
-    np.testing.assert_allclose(air.board.rate_damping, want, rtol=1e-12)
-    np.testing.assert_allclose(ctrl["gnn.gains.board_damping"], want, rtol=1e-12)
-    assert air.board.enabled and ctrl["gains.damping"] == "onboard"
+    if ctrl["gains.damping"] == "onboard":
+        j1, j2, _ = air.inertia
+        Kd, d = ctrl["gains.K_d"], abs(ctrl["model.delta"])
+        want = (j1 * Kd[1] / d, j2 * Kd[0] / d, 0.0)
+        np.testing.assert_allclose(air.board.rate_damping, want, rtol=1e-12)
+        np.testing.assert_allclose(ctrl["gnn.gains.board_damping"], want, rtol=1e-12)
+        assert air.board.enabled
+    else:  # the law damps itself (PX4 thrust_and_torque): no board loop, at >= 100 Hz
+        assert ctrl["gains.damping"] == ctrl["gnn.gains.damping"] == "controller"
+        assert not air.board.enabled and s.node.control_rate >= 100.0
     # the output box is the X layout's
     a = air.rotors.arm_length / math.sqrt(2.0)
     T = air.rotors.thrust_max
@@ -136,7 +140,8 @@ def test_profile_with_a_bad_value_is_refused_naming_it(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name, limit_cm", [("blade_200qx", 2.0), ("x500", 2.0),
-                                            ("crazyflie21", 2.0)])
+                                            ("crazyflie21", 2.0),
+                                            ("blade_px4_thrust_torque", 2.0)])
 def test_each_profile_flies_its_clelia_within_the_readme_bound(
         name: str, limit_cm: float, tmp_path: Path) -> None:
     out = tmp_path / "m.json"
