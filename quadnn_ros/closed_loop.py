@@ -545,7 +545,8 @@ def main(argv: list[str] | None = None) -> int:
     for k, (name, vm) in enumerate(fleet.items()):
         ss = vm["ss_mean_err_m"]
         who = f" {name}" if name else ""
-        print(f"{args.scenario} {args.controller}{who} seed={args.seed + k}: {vm['status']}, "
+        flown = args.profile.stem if args.profile is not None else args.scenario
+        print(f"{flown} {args.controller}{who} seed={args.seed + k}: {vm['status']}, "
               f"steady-state mean error {'n/a' if ss is None else f'{100.0 * ss:.2f} cm'} "
               f"(t >= {vm['ss_start_s']:g} s)")
         files = LoopFiles(args.out / name) if name else LoopFiles(args.out)

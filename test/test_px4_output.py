@@ -378,3 +378,23 @@ def test_the_arm_service_arms_px4_in_offboard_then_the_commander(tmp_path: Path)
         assert res.success and "PX4 disarmed" in res.message and not peer.double.armed
     finally:
         r.close()
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize(("args", "match"), [
+    (("-p", "output:=px4_rates"), "vehicle_profile"),
+    (("-p", "output:=nope"), "output"),
+    (("-p", "output:=px4_thrust_torque", "-p", f"vehicle_profile:={X500}"), "gains.damping"),
+])
+def test_a_px4_output_it_cannot_fly_is_refused_at_start_naming_the_parameter(
+        tmp_path: Path, args: tuple[str, ...], match: str) -> None:
+    pytest.importorskip("rclpy")
+    from ros_helpers_controller import write_params
+    from ros_inprocess import InProcessRig
+
+    from quadnn_core.config import ConfigError
+
+    params = X500 if "px4_thrust_torque" in " ".join(args) else \
+        write_params(tmp_path / "c.yaml")
+    with pytest.raises(ConfigError, match=match):
+        InProcessRig(params, extra_args=args)

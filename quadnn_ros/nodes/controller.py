@@ -40,6 +40,14 @@ accepted; a rejected change leaves the node flying on the old config. Structural
 the core marks ``read_only``: ``network.*``, ``model.delta``, the GNN's hidden sizes and seed;
 and ``controller``) reset the adaptive state; other changes keep it.
 
+Output (``output``, read-only; :mod:`quadnn_ros.outputs`, docs/flying.md): ``wrench`` (the SI
+``WrenchStamped``), ``px4_rates`` or ``px4_thrust_torque`` (PX4 offboard over px4_msgs, with
+the vehicle profile of ``vehicle_profile``), published from the tick that computed the command;
+a PX4 output stops its stream and heartbeat on a DISARMED tick and with the node. The wrench is
+published with every output (the command record). ``~/arm`` asks the output's flight stack
+first (PX4: offboard + arm, confirmed by ``VehicleStatus``; a refusal is answered with PX4's
+reason), then the commander; ``~/disarm`` the reverse.
+
 Scheduling (``trigger``). ``timer`` (default): the law runs at each tick of a
 ``control_rate`` timer on the node clock with the newest pose received; deterministic, and what
 the lockstep sim expects. ``pose``: when a tick is due the node computes on the *next pose* that

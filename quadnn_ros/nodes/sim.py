@@ -45,6 +45,14 @@ overridable per vehicle as ``uav1.sim.initial_position``, ``uav1.faults`` ...; v
 the node's. Every vehicle whose controller publishes a reference stops the run when its
 position error exceeds ``sim.divergence_error`` (exit 3), in both modes.
 
+Input (``input``): ``wrench`` (default) holds the latest ``/cmd/wrench``; ``px4`` runs the PX4
+test double instead (:mod:`quadnn_ros.stack_doubles.px4`, parameters ``px4.*``, one vehicle):
+PX4's ``/fmu/in`` offboard setpoints and commands over px4_msgs with PX4's QoS become the held
+command and the board's rate loop, ``VehicleCommandAck`` and ``VehicleStatus`` answer
+(docs/flying.md section 3). Lockstep matches a setpoint to its tick by its ``timestamp``; a
+PX4 controller that stops streaming is waited for once (``command_timeout``), then the run goes
+on without it and the double's offboard watchdog decides.
+
 Exit codes: 0 completed, 1 protocol failure (nobody matched, or a command timed out), 2 bad
 parameters (one stderr line naming the parameter), 3 non-finite state or command, or a
 diverged vehicle, 130 interrupted. Frames: NED/FRD inside, ENU/FLU on the wire (:mod:`msg_bridge`).
