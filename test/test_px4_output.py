@@ -8,6 +8,7 @@ processes against the wrench path (slow).
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -398,3 +399,45 @@ def test_a_px4_output_it_cannot_fly_is_refused_at_start_naming_the_parameter(
         write_params(tmp_path / "c.yaml")
     with pytest.raises(ConfigError, match=match):
         InProcessRig(params, extra_args=args)
+
+
+def test_a_session_board_switched_by_the_double_applies_from_its_next_tick():
+    from quadnn_core.airframe import Airframe, AirframeParams
+    from quadnn_core.sim.session import VehicleSession
+    from quadnn_core.types import Command
+
+    air = Airframe(AirframeParams())
+    s = VehicleSession(air, air.initial_state(np.array([0.0, 0.0, -1.0])),
+                       np.random.default_rng(0), None)
+    s.set_command(Command(air.params.hover_thrust, np.zeros(3)))
+    s.state = dataclasses.replace(s.state, Omega=np.array([1.0, -2.0, 0.5]))
+    s.set_board(FlightBoardParams(enabled=True, rate=400.0, rate_damping=(0.1, 0.2, 0.3)))
+    s.advance_to(0.0)  # the board's tick at t = 0
+    np.testing.assert_allclose(s.tau_board, -np.array([0.1, 0.2, 0.3]) * s.state.Omega)
+    s.set_board(FlightBoardParams(enabled=False))
+    assert not s.tau_board.any() and s.applied_command().tau.tolist() == [0.0, 0.0, 0.0]
+
+
+@pytest.mark.slow
+@pytest.mark.ros
+def test_a_controller_that_disarms_stops_the_heartbeat_and_px4s_watchdog_fails_safe(
+        tmp_path: Path) -> None:
+    # given the x500 flying px4_rates against the PX4 double, a 4 s mocap blackout from 6 s:
+    # the controller holds, then DISARMs (failsafe.disarm_timeout 2 s) and stops streaming
+    pytest.importorskip("rclpy")
+    from ros_helpers_controller import random_domain
+
+    from quadnn_ros.closed_loop import run_closed_loop
+
+    m = run_closed_loop("", tmp_path, profile=X500, output="px4_rates", duration=12.0,
+                        ss_start=1.0, domain=random_domain(),
+                        sim_extra={"faults": ["blackout:6:4"]})
+    px4 = m["closed_loop"]["sim"]["px4"]
+    # then the double saw the heartbeat stop and disarmed after COM_OF_LOSS_T
+    assert px4["failsafe"] and not px4["armed"], px4
+    lost = [e for e in px4["events"] if "offboard lost" in e]
+    assert len(lost) == 1
+    t_lost = float(lost[0].split("t = ")[1].split(" s")[0])
+    # DISARMED at 6 + 0.1 (HOLD) .. 6 + 2 s after the last pose; the watchdog 0.5 s later
+    assert 8.0 <= t_lost <= 8.0 + 0.5 + 2 / 45 + 0.05
+    assert px4["heartbeats"] < 12.0 * 45
