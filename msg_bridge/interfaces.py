@@ -263,6 +263,27 @@ class TopicNames:
                           doc="diagnostic_msgs/DiagnosticStatus out: each request and its answer")
 
 
+# -- the controller's outputs ------------------------------------------------------------------
+
+#: The controller's command channels (``output``); quadnn_ros.outputs maps each to its factory
+#: (docs/flying.md).
+OUTPUT_NAMES = ("wrench", "px4_rates", "px4_thrust_torque")
+
+
+@dataclass(frozen=True)
+class OutputParams:
+    """The controller's ``output`` and ``vehicle_profile`` parameters (read-only; what the node
+    sends on, not what the law computes: a replay sets them aside like ``topics.*``)."""
+
+    output: str = param("wrench", choices=OUTPUT_NAMES,
+                        doc="command channel: wrench (WrenchStamped, SI), px4_rates, "
+                            "px4_thrust_torque (PX4 offboard over uXRCE-DDS); the wrench topic "
+                            "is published with every output (the record)")
+    vehicle_profile: str = param(
+        "", doc="vehicle profile (params/vehicles/*.yaml) with the flight stack's constants; "
+                "'' = the --params-file that has a quadnn_vehicle block, if any")
+
+
 # -- PX4 over uXRCE-DDS (px4_msgs, PX4 release 1.16) -------------------------------------------
 
 #: The PX4 release whose message layouts and topic names interfaces/px4_msgs vendors. Since 1.16 a
@@ -328,6 +349,7 @@ __all__ = [
     "GOAL",
     "GROUND_TRUTH",
     "LAND_SERVICE",
+    "OUTPUT_NAMES",
     "PARAMETER_EVENTS",
     "POSE",
     "PX4_MOCAP_ODOMETRY",
@@ -363,6 +385,7 @@ __all__ = [
     "VOLATILE",
     "WORLD",
     "WRENCH",
+    "OutputParams",
     "QoS",
     "Topic",
     "TopicNames",

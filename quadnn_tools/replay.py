@@ -62,6 +62,7 @@ from msg_bridge.interfaces import (
     POSE,
     TOPICS_PREFIX,
     WRENCH,
+    OutputParams,
     TopicNames,
     find_topic,
     fully_qualified,
@@ -161,7 +162,8 @@ def params_file_values(path: Path, node: str = CONTROLLER_NODE) -> dict[str, Any
 
 def declared_specs() -> dict[str, ParamSpec]:
     """Every parameter the controller node declares: its settings and its ``topics.*``."""
-    return {**all_specs(), **{f"{TOPICS_PREFIX}{s.key}": s for s in specs(TopicNames)}}
+    return {**all_specs(), **{f"{TOPICS_PREFIX}{s.key}": s for s in specs(TopicNames)},
+            **{s.key: s for s in specs(OutputParams)}}
 
 
 def split_topics(values: Mapping[str, Any], *, source: str
@@ -176,7 +178,10 @@ def split_topics(values: Mapping[str, Any], *, source: str
         raise ConfigError(source, f"{TOPICS_PREFIX}{exc.key}",
                           exc.message.replace("(known: ", f"(known {TOPICS_PREFIX}*: ")
                           ) from None
-    return topics, {k: v for k, v in values.items() if not k.startswith(TOPICS_PREFIX)}
+    # the output (output, vehicle_profile) says where commands went, not what they were
+    channel = {s.key for s in specs(OutputParams)}
+    return topics, {k: v for k, v in values.items()
+                    if not k.startswith(TOPICS_PREFIX) and k not in channel}
 
 
 def parse_overrides(items: Iterable[str]) -> dict[str, Any]:

@@ -47,6 +47,14 @@ def double(profile: Path = X500, **kw: Any) -> Px4Double:
 
 # -- frames and units ------------------------------------------------------------------------
 
+def test_every_output_named_in_the_interfaces_has_a_factory():
+    pytest.importorskip("rclpy")
+    from quadnn_ros.outputs import OUTPUTS
+
+    assert tuple(OUTPUTS) == ifc.OUTPUT_NAMES
+    assert ifc.OutputParams().output == "wrench"
+
+
 def test_the_core_frd_torque_reaches_px4_with_its_signs_and_the_wrench_topic_flips_y_and_z():
     # given a roll-right, pitch-up, yaw-right torque in the core's FRD body frame
     from msg_bridge.messages import wrench_to_msg

@@ -815,8 +815,10 @@ def precheck_params_files(argv: list[str]) -> None:
 USAGE = f"""usage: controller [-h] --ros-args [--params-file FILE] [-p NAME:=VALUE] [-r __ns:=/NS]
 
 The {NODE_NAME} node: {POSE.name} (PoseStamped, ENU) in, {WRENCH.name} (WrenchStamped, FLU) out
-at control_rate on the node clock. Topic names are relative: -r __ns:=/uav1 moves them under
-/uav1. A params file keyed '{params_key(NODE_NAME)}:' applies under any namespace.
+at control_rate on the node clock; -p output:=px4_rates|px4_thrust_torque flies PX4 offboard
+(px4_msgs, with the vehicle profile: docs/flying.md). Topic names are relative:
+-r __ns:=/uav1 moves them under /uav1. A params file keyed '{params_key(NODE_NAME)}:' applies
+under any namespace.
   -h, --help   show this help and exit (the node is not started)
 Example: controller --ros-args --params-file params/controller.yaml -p use_sim_time:=true"""
 

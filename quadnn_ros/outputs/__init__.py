@@ -8,9 +8,7 @@ runs the others.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
-from quadnn_core.config import param
+from msg_bridge.interfaces import OutputParams
 from quadnn_ros.outputs.base import (
     ArmReply,
     Output,
@@ -39,25 +37,13 @@ def _px4_thrust_torque(ctx: OutputContext) -> Output:
     return Px4ThrustTorqueOutput(ctx)
 
 
-#: ``output`` parameter value -> factory. ``wrench`` is also the record every run publishes.
+#: ``output`` parameter value (:data:`msg_bridge.interfaces.OUTPUT_NAMES`) -> factory.
+#: ``wrench`` is also the record every run publishes.
 OUTPUTS: dict[str, OutputFactory] = {
     "wrench": _wrench,
     "px4_rates": _px4_rates,
     "px4_thrust_torque": _px4_thrust_torque,
 }
-
-
-@dataclass(frozen=True)
-class OutputParams:
-    """The controller's ``output`` and ``vehicle_profile`` parameters (read-only)."""
-
-    output: str = param("wrench", choices=tuple(OUTPUTS),
-                        doc="command channel: wrench (WrenchStamped, SI), px4_rates, "
-                            "px4_thrust_torque (PX4 offboard over uXRCE-DDS); the wrench topic "
-                            "is published with every output (the record)")
-    vehicle_profile: str = param(
-        "", doc="vehicle profile (params/vehicles/*.yaml) with the flight stack's constants; "
-                "'' = the --params-file that has a quadnn_vehicle block, if any")
 
 
 def make_output(name: str, ctx: OutputContext) -> Output:
