@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from quadnn_core.airframe import Airframe, AirframeState, StepInfo
+from quadnn_core.airframe import Airframe, AirframeState, FlightBoardParams, StepInfo
 from quadnn_core.faults import FaultSchedule, FrameFaults
 from quadnn_core.ops import SCALAR, Comps, Ops
 from quadnn_core.sensing import MocapSensor, PoseSample
@@ -122,6 +122,17 @@ class VehicleSession:
         self.pending: deque[PoseSample] = deque()
         self.saturated = False
         self.last_info: StepInfo | None = None
+
+    def set_board(self, board: FlightBoardParams) -> None:
+        """Replace the flight board's loop from now on (a flight stack's test double switching
+        its rate loop on or off); its first tick is the next multiple of its period."""
+        self._board = board
+        c = self.clock
+        c.board_period = 1.0 / board.rate if board.enabled else math.inf
+        c.k_board = math.ceil(self.t / c.board_period - TIME_TOL) if board.enabled else 0
+        if not board.enabled:
+            self.tau_board = np.zeros(3)
+            self._board_torque = False
 
     def applied_command(self) -> Command:
         """The held command plus the board torque: what the rotors are asked for now."""

@@ -40,6 +40,14 @@ accepted; a rejected change leaves the node flying on the old config. Structural
 the core marks ``read_only``: ``network.*``, ``model.delta``, the GNN's hidden sizes and seed;
 and ``controller``) reset the adaptive state; other changes keep it.
 
+Output (``output``, read-only; :mod:`quadnn_ros.outputs`, docs/flying.md): ``wrench`` (the SI
+``WrenchStamped``), ``px4_rates`` or ``px4_thrust_torque`` (PX4 offboard over px4_msgs, with
+the vehicle profile of ``vehicle_profile``), published from the tick that computed the command;
+a PX4 output stops its stream and heartbeat on a DISARMED tick and with the node. The wrench is
+published with every output (the command record). ``~/arm`` asks the output's flight stack
+first (PX4: offboard + arm, confirmed by ``VehicleStatus``; a refusal is answered with PX4's
+reason), then the commander; ``~/disarm`` the reverse.
+
 Scheduling (``trigger``). ``timer`` (default): the law runs at each tick of a
 ``control_rate`` timer on the node clock with the newest pose received; deterministic, and what
 the lockstep sim expects. ``pose``: when a tick is due the node computes on the *next pose* that
@@ -106,13 +114,15 @@ import sys
 import time
 from collections import deque
 from collections.abc import Mapping, Sequence
+from functools import partial
 from pathlib import Path
 from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import PoseStamped, Vector3Stamped, WrenchStamped
+from geometry_msgs.msg import PoseStamped, Vector3Stamped
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
@@ -120,33 +130,51 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import TimeReference
 from std_srvs.srv import SetBool, Trigger
+from trajectory_msgs.msg import MultiDOFJointTrajectory
 
+from msg_bridge.commands import (
+    RequestRecord,
+    goal_from_msg,
+    request_to_msg,
+    trajectory_from_msg,
+)
 from msg_bridge.interfaces import (
+    ARM_SERVICE,
     CLOCK,
     CONTROLLER_NODE,
+    DISARM_SERVICE,
     DISTURBANCE_ESTIMATE,
+    GOAL,
+    LAND_SERVICE,
     POSE,
     REFERENCE,
+    REQUESTS,
+    START_SERVICE_PREFIX,
     STATUS,
+    TAKEOFF_SERVICE,
     TICK,
     TOPICS_PREFIX,
+    TRAJECTORY,
+    VEHICLE_BLOCK,
     WRENCH,
     TopicNames,
     params_key,
+    tick_source,
 )
 from msg_bridge.messages import (
     pose_from_msg,
     reference_to_msg,
     vector_to_msg,
-    wrench_to_msg,
 )
 from quadnn_core.config import ConfigError, ParamSpec, coerce, flatten, specs
 from quadnn_core.control.loop import ControlLoop, Event, TickOutput, fmt
+from quadnn_core.control.phases import PhaseParams, Reply
 from quadnn_core.control.settings import (
     ESTIMATOR_PREFIX,
     FAILSAFE_PREFIX,
     LIMITS_PREFIX,
     NODE_NAME,
+    PHASES_PREFIX,
     REFERENCE_PREFIX,
     STALE_DEFAULT,
     NodeConfig,
@@ -163,6 +191,8 @@ from quadnn_core.control.settings import (
 from quadnn_core.estimation import EstimatorParams
 from quadnn_core.failsafe import FailsafeParams
 from quadnn_core.guards import OutputLimits
+from quadnn_ros.outputs import Output, OutputContext, OutputParams, make_output
+from quadnn_ros.outputs.wrench import WrenchOutput
 from quadnn_ros.qos import profile
 from quadnn_ros.ros_params import (
     check_params_files,
@@ -243,6 +273,8 @@ class ControllerNode(Node):
                 raise self._unknown_error(unknown[0])
             self._settings = self.load_settings()
             self._topics = self._read_topics()
+            self._output_params = read_config(self, OutputParams, source=NODE_NAME)
+            self._vehicle_profile = vehicle_profile(self._output_params.vehicle_profile, argv)
         except ConfigError:
             self.destroy_node()
             raise
@@ -270,8 +302,17 @@ class ControllerNode(Node):
         self._sub = self.create_subscription(
             PoseStamped, t.pose, self._on_pose, profile(POSE),
             event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
-        self._pub_wrench = self.create_publisher(WrenchStamped, t.wrench, profile(WRENCH),
-                                                 event_callbacks=quiet_pub)
+        # the command channel (parameter output); cmd/wrench is published with every output
+        ctx = OutputContext(self, t, self._vehicle_profile, s.node.control_rate,
+                            self._loop.controller.board_damping)
+        self._si_record = WrenchOutput(ctx)
+        try:
+            name = self._output_params.output
+            self._output: Output = self._si_record if name == "wrench" \
+                else make_output(name, ctx)
+        except ConfigError:
+            self.destroy_node()
+            raise
         self._pub_ref = self.create_publisher(PoseStamped, t.reference, profile(REFERENCE),
                                               event_callbacks=quiet_pub)
         self._pub_dist = self.create_publisher(Vector3Stamped, t.disturbance,
@@ -284,11 +325,15 @@ class ControllerNode(Node):
         # source = "<node> config <k>": k accepted live changes so far (replay --check applies
         # the recorded /parameter_events by it)
         self._config_version = 0
-        self._tick_msg = TimeReference(source=f"{NODE_NAME} config 0")
+        self._n_requests = 0  # requests applied to the flight phases (counted on quadnn/tick)
+        self._tick_phase = ""  # the phase the tick source names
+        self._n_refused_inputs = 0  # malformed goals and trajectories
+        self._tick_msg = TimeReference(source=tick_source(NODE_NAME, 0))
         self._wrench_out = 0.0  # wall time the last wrench publish returned
         self._newest_pose_stamp: Any = None  # header.stamp (Time) of the newest accepted pose
         self._srv_reset = self.create_service(Trigger, "~/reset", self._on_reset)
         self._srv_adapt = self.create_service(SetBool, "~/set_adaptation", self._on_set_adaptation)
+        self._create_flight_interface(t, quiet_pub)
         self._timer = self.create_timer(1.0 / s.node.control_rate, self._on_timer)
         # trigger pose: fires pose_wait after a tick fell due if no pose came (else cancelled)
         self._fallback = self.create_timer(max(s.node.pose_wait, 1e-4), self._on_fallback)
@@ -301,9 +346,16 @@ class ControllerNode(Node):
             f"controller {s.node.controller} at {s.node.control_rate:g} Hz ({s.node.trigger} "
             f"trigger), reference {s.trajectory.name}, poses on {self._sub.topic_name} "
             f"({'NED' if s.node.mocap_is_ned else 'ENU'}, frame "
-            f"{s.node.frame_id or 'any'!r}), commands on {self._pub_wrench.topic_name}, status "
-            f"on {self._pub_status.topic_name}, clock "
+            f"{s.node.frame_id or 'any'!r}), output {self._output.name} (commands recorded on "
+            f"{self._si_record.topic_name}), status on {self._pub_status.topic_name}, clock "
             f"{CLOCK.name + ' (use_sim_time)' if self._sim_time() else 'wall'}")
+
+    def destroy_node(self) -> None:
+        """Stop the output's stream and heartbeat first (the law stops with the node)."""
+        output = getattr(self, "_output", None)
+        if output is not None:
+            output.stop("node shutdown")
+        super().destroy_node()
 
     def _sim_time(self) -> bool:
         return bool(self.get_parameter("use_sim_time").value)
@@ -314,11 +366,13 @@ class ControllerNode(Node):
         for prefix, cls in block_classes():
             self._declare(cls, prefix)
         self._declare(NodeConfig, "")
+        self._declare(OutputParams, "", read_only=True)
         self._declare(TopicNames, TOPICS_PREFIX, read_only=True)
         self._declare(EstimatorParams, ESTIMATOR_PREFIX)
         self._declare(FailsafeParams, FAILSAFE_PREFIX)
         self._declare(OutputLimits, LIMITS_PREFIX)
         self._declare(ReferenceSelect, REFERENCE_PREFIX)
+        self._declare(PhaseParams, PHASES_PREFIX)
         for key, (spec, users) in reference_specs().items():
             name = f"{REFERENCE_PREFIX}{key}"
             d = descriptor(spec, name)
@@ -384,6 +438,10 @@ class ControllerNode(Node):
                               else self.get_parameter(name).value)
 
     def _validate_change(self, params: list[Parameter]) -> SetParametersResult:
+        if any(p.name == "flight" for p in params):
+            reason = "flight is fixed at start-up (restart the node to change it)"
+            self.get_logger().warning(f"parameter change refused: {reason}")
+            return SetParametersResult(successful=False, reason=reason)
         try:
             self.load_settings({p.name: p.value for p in params})
         except ConfigError as exc:
@@ -397,7 +455,7 @@ class ControllerNode(Node):
         old, new = self._settings, self.load_settings()
         self._settings = new
         self._config_version += 1
-        self._tick_msg.source = f"{NODE_NAME} config {self._config_version}"
+        self._update_tick_source()
         self._loop.reconfigure(new, names, block_names=self._block_names,
                                structural=self._structural,
                                estimator_names=self._estimator_names)
@@ -508,10 +566,10 @@ class ControllerNode(Node):
         self._compute.add(t, time.perf_counter() - wall0)
 
     def _publish(self, stamp: Any, out: TickOutput) -> None:
-        # the exact node-clock stamp: the sim's lockstep matches commands by it
-        wrench = wrench_to_msg(out.t, out.command)
-        wrench.header.stamp = stamp
-        self._pub_wrench.publish(wrench)
+        # the stack's channel first (the command's latency), then the SI record
+        if self._output is not self._si_record:
+            self._output.send(stamp, out)
+        self._si_record.send(stamp, out)
         self._wrench_out = time.perf_counter()
         if out.reference is not None:
             msg = reference_to_msg(out.t, out.reference)
@@ -521,6 +579,9 @@ class ControllerNode(Node):
             msg = vector_to_msg(out.t, out.d_hat)
             msg.header.stamp = stamp
             self._pub_dist.publish(msg)
+        if out.phase is not None and out.phase.value != self._tick_phase:
+            self._tick_phase = out.phase.value
+            self._update_tick_source()
         if self._newest_pose_stamp is not None:
             tick = self._tick_msg
             tick.header.stamp = stamp
@@ -543,6 +604,7 @@ class ControllerNode(Node):
             "controller": self._settings.node.controller,
             "reference": self._settings.trajectory.name,
             "trigger": self._settings.node.trigger,
+            "output": self._output.name,
             **st.values,
             "mocap_rate_hz": self._pose_rx.count() / STATS_WINDOW,
             "loop_period_mean_s": self._periods.mean(),
@@ -552,6 +614,11 @@ class ControllerNode(Node):
             "pose_to_command_median_s": self._pose_to_cmd.quantile(0.5),
             "pose_to_command_p99_s": self._pose_to_cmd.quantile(0.99),
         }
+        stack = self._output.stack_status()
+        if stack is not None:
+            values.update({"stack.armed": stack.armed, "stack.offboard": stack.offboard,
+                           "stack.last_heard_s": math.nan if stack.last_heard is None
+                           else stack.last_heard, "stack.detail": stack.detail})
         level = {"ok": DiagnosticStatus.OK, "warn": DiagnosticStatus.WARN,
                  "error": DiagnosticStatus.ERROR}[st.level]
         return DiagnosticStatus(level=level, name=NODE_NAME, message=st.message,
@@ -575,6 +642,159 @@ class ControllerNode(Node):
         self.get_logger().info(response.message)
         return response
 
+    # -- commanded flight ------------------------------------------------------------------------
+    def _create_flight_interface(self, t: TopicNames, quiet_pub: PublisherEventCallbacks) -> None:
+        """The services, goal and trajectory topics of a commanded flight and the request
+        record (with ``flight: fixed`` they answer with the refusal)."""
+        self._pub_requests = self.create_publisher(DiagnosticStatus, t.requests,
+                                                   profile(REQUESTS), event_callbacks=quiet_pub)
+        # ~/arm and ~/disarm await the flight stack's answer: in their own callback group, so
+        # that the ticks (the heartbeat) and the stack's status run while they wait
+        stack_group = MutuallyExclusiveCallbackGroup()
+        self._srv_arm = self.create_service(Trigger, ARM_SERVICE, self._on_arm,
+                                            callback_group=stack_group)
+        self._srv_takeoff = self.create_service(Trigger, TAKEOFF_SERVICE, self._on_takeoff)
+        self._srv_land = self.create_service(Trigger, LAND_SERVICE, self._on_land)
+        self._srv_disarm = self.create_service(Trigger, DISARM_SERVICE, self._on_disarm,
+                                               callback_group=stack_group)
+        self._srv_start = [self.create_service(Trigger, f"{START_SERVICE_PREFIX}{name}",
+                                               partial(self._on_start, name))
+                           for name in self._settings.trajectories]
+        self._sub_goal = self.create_subscription(PoseStamped, t.goal, self._on_goal,
+                                                  profile(GOAL))
+        self._sub_trajectory = self.create_subscription(
+            MultiDOFJointTrajectory, t.trajectory, self._on_trajectory, profile(TRAJECTORY))
+
+    def _update_tick_source(self) -> None:
+        self._tick_msg.source = tick_source(NODE_NAME, self._config_version, self._n_requests,
+                                            self._tick_phase)
+
+    def request(self, action: str, **args: Any) -> Reply:
+        """Apply a request now, at the node clock, on the newest poses (taken first), and
+        record it with the stamp of the newest pose taken: ``quadnn replay --check`` feeds the
+        poses up to that stamp, then re-applies it at the same time."""
+        self._drain_poses(POSE_QUEUE_DEPTH)
+        t = self._now()[1]
+        reply = self._loop.request(t, action, **args)
+        commanded = self._loop.commander is not None
+        self._record(self._n_requests if commanded else None, t, action, args, reply)
+        if commanded:
+            self._n_requests += 1
+            self._update_tick_source()
+        self._log_events()
+        return reply
+
+    def _record(self, index: int | None, t: float, action: str, args: Mapping[str, Any],
+                reply: Reply) -> None:
+        st = self._newest_pose_stamp
+        pose_ns = None if st is None else int(st.sec) * 1_000_000_000 + int(st.nanosec)
+        self._pub_requests.publish(request_to_msg(
+            RequestRecord(index, t, action, dict(args), reply.ok, reply.message, pose_ns)))
+
+    def _answer(self, response: Trigger.Response, action: str, **args: Any) -> Trigger.Response:
+        reply = self.request(action, **args)
+        response.success, response.message = reply.ok, reply.message
+        return response
+
+    async def _on_arm(self, request: Trigger.Request,
+                      response: Trigger.Response) -> Trigger.Response:
+        """``~/arm``: the flight stack's arming handshake first (the output asks the stack to
+        arm and enter offboard and waits for its status; a refusal is answered with the
+        stack's reason), then the commander's arm; if the commander refuses, the stack is
+        asked to disarm again."""
+        stack = await self._output.request_arm()
+        if not stack.ok:
+            response.success, response.message = False, f"flight stack: {stack.message}"
+            self.get_logger().warning(f"arm refused: {response.message}")
+            return response
+        self._answer(response, "arm")
+        if self._output is not self._si_record:
+            if response.success:
+                response.message = f"{response.message}; flight stack: {stack.message}"
+            else:
+                self._output.request_disarm()
+                response.message = (f"{response.message}; flight stack armed ({stack.message})"
+                                    ", disarm requested")
+        return response
+
+    def _on_takeoff(self, request: Trigger.Request,
+                    response: Trigger.Response) -> Trigger.Response:
+        """``~/takeoff`` to ``phases.takeoff_height``."""
+        return self._answer(response, "takeoff")
+
+    def _on_land(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        return self._answer(response, "land")
+
+    async def _on_disarm(self, request: Trigger.Request,
+                         response: Trigger.Response) -> Trigger.Response:
+        """``~/disarm``: the commander's disarm (the law stops commanding thrust), then the
+        flight stack's (its status confirms it)."""
+        self._answer(response, "disarm")
+        if self._output is not self._si_record:
+            stack = await self._output.request_disarm()
+            response.success = response.success and stack.ok
+            response.message = f"{response.message}; flight stack: {stack.message}"
+        return response
+
+    def _on_start(self, name: str, request: Trigger.Request,
+                  response: Trigger.Response) -> Trigger.Response:
+        """``~/start/<name>``: the named trajectory of ``reference.*`` for
+        ``phases.track_duration`` s (0: until the next request)."""
+        duration = self._settings.phases.track_duration
+        return self._answer(response, "track", trajectory=name,
+                            duration=duration if duration > 0.0 else None)
+
+    def _refuse_input(self, action: str, why: str) -> None:
+        """A malformed goal or trajectory: refused before the flight phases see it."""
+        t = self._now()[1]
+        self.get_logger().warning(f"{action} refused: {why}")
+        self._record(None, t, action, {}, Reply(False, f"{action} refused: {why}"))
+        self._n_refused_inputs += 1
+
+    def _frame_ok(self, action: str, frame_id: str) -> bool:
+        want = self._settings.node.frame_id
+        if not want or frame_id == want:
+            return True
+        self._refuse_input(action, f"header.frame_id {frame_id!r}, expected {want!r}")
+        return False
+
+    def _on_goal(self, msg: PoseStamped) -> None:
+        if not self._frame_ok("goto", msg.header.frame_id):
+            return
+        try:
+            goal, yaw = goal_from_msg(msg)
+        except ValueError as exc:
+            self._refuse_input("goto", str(exc))
+            return
+        self.request("goto", goal=goal, yaw=yaw)
+
+    def _on_trajectory(self, msg: MultiDOFJointTrajectory) -> None:
+        if not self._frame_ok("track", msg.header.frame_id):
+            return
+        try:
+            path = trajectory_from_msg(msg)
+        except ValueError as exc:
+            self._refuse_input("track", str(exc))
+            return
+        self.request("track", trajectory=path)
+
+
+def vehicle_profile(value: str, argv: Sequence[str] | None) -> Path | None:
+    """The vehicle profile of parameter ``vehicle_profile``; '' = the last ``--params-file``
+    of ``argv`` that has a ``quadnn_vehicle`` block (None if there is none)."""
+    if value:
+        path = Path(value)
+        if not path.is_file():
+            raise ConfigError(NODE_NAME, "vehicle_profile", f"{value!r}: no such file")
+        return path
+    found = None
+    for flag, arg in itertools.pairwise(argv or ()):
+        if flag == "--params-file":
+            doc = read_yaml(Path(arg))
+            if isinstance(doc, Mapping) and VEHICLE_BLOCK in doc:
+                found = Path(arg)
+    return found
+
 
 def precheck_params_files(argv: list[str]) -> None:
     """Refuse, as one ConfigError, what rcl's own params-file parser would refuse with a
@@ -595,8 +815,10 @@ def precheck_params_files(argv: list[str]) -> None:
 USAGE = f"""usage: controller [-h] --ros-args [--params-file FILE] [-p NAME:=VALUE] [-r __ns:=/NS]
 
 The {NODE_NAME} node: {POSE.name} (PoseStamped, ENU) in, {WRENCH.name} (WrenchStamped, FLU) out
-at control_rate on the node clock. Topic names are relative: -r __ns:=/uav1 moves them under
-/uav1. A params file keyed '{params_key(NODE_NAME)}:' applies under any namespace.
+at control_rate on the node clock; -p output:=px4_rates|px4_thrust_torque flies PX4 offboard
+(px4_msgs, with the vehicle profile: docs/flying.md). Topic names are relative:
+-r __ns:=/uav1 moves them under /uav1. A params file keyed '{params_key(NODE_NAME)}:' applies
+under any namespace.
   -h, --help   show this help and exit (the node is not started)
 Example: controller --ros-args --params-file params/controller.yaml -p use_sim_time:=true"""
 

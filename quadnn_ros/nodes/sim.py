@@ -45,6 +45,14 @@ overridable per vehicle as ``uav1.sim.initial_position``, ``uav1.faults`` ...; v
 the node's. Every vehicle whose controller publishes a reference stops the run when its
 position error exceeds ``sim.divergence_error`` (exit 3), in both modes.
 
+Input (``input``): ``wrench`` (default) holds the latest ``/cmd/wrench``; ``px4`` runs the PX4
+test double instead (:mod:`quadnn_ros.stack_doubles.px4`, parameters ``px4.*``, one vehicle):
+PX4's ``/fmu/in`` offboard setpoints and commands over px4_msgs with PX4's QoS become the held
+command and the board's rate loop, ``VehicleCommandAck`` and ``VehicleStatus`` answer
+(docs/flying.md section 3). Lockstep matches a setpoint to its tick by its ``timestamp``; a
+PX4 controller that stops streaming is waited for once (``command_timeout``), then the run goes
+on without it and the double's offboard watchdog decides.
+
 Exit codes: 0 completed, 1 protocol failure (nobody matched, or a command timed out), 2 bad
 parameters (one stderr line naming the parameter), 3 non-finite state or command, or a
 diverged vehicle, 130 interrupted. Frames: NED/FRD inside, ENU/FLU on the wire (:mod:`msg_bridge`).
@@ -111,6 +119,7 @@ from quadnn_ros.ros_params import (
     unknown_overrides,
     usage_requested,
 )
+from quadnn_ros.stack_doubles.px4 import Px4Double, Px4DoubleParams
 
 NODE_NAME = SIM_NODE
 #: A command answers tick ``t_k`` when its stamp is at least ``t_k - STAMP_TOL`` (s): stamps
@@ -210,6 +219,10 @@ class SimNodeConfig:
     faults: tuple[str, ...] = param(
         ("",), doc="faults as quadnn sim --fault KIND:ARGS, e.g. blackout:10:2 ('' = none)")
     summary_path: str = param("", doc="write a JSON run summary here at exit ('' = none)")
+    input: str = param("wrench", choices=("wrench", "px4"),
+                       doc="wrench: the controller's WrenchStamped (SI); px4: the PX4 test "
+                           "double takes px4_msgs offboard setpoints (px4.*; one vehicle)")
+    px4: Px4DoubleParams = dataclasses.field(default_factory=Px4DoubleParams)
     topics: SimTopics = dataclasses.field(default_factory=SimTopics)
     startup: StartupParams = dataclasses.field(default_factory=StartupParams)
     stall: StallParams = dataclasses.field(default_factory=StallParams)
@@ -281,7 +294,8 @@ def parse_faults(texts: tuple[str, ...], source: str, key: str) -> FaultSchedule
 class Vehicle:
     """One simulated vehicle: its session and its topics (``name/...``, or the node's own)."""
 
-    def __init__(self, node: Any, setup: VehicleSetup, topics: SimTopics, seed: int) -> None:
+    def __init__(self, node: Any, setup: VehicleSetup, topics: SimTopics, seed: int,
+                 px4: Px4DoubleParams | None = None) -> None:
         self.setup = setup
         self.name = setup.name
         sim = setup.sim
@@ -303,8 +317,19 @@ class Vehicle:
                                                profile(GROUND_TRUTH))
         self.pub_dist = node.create_publisher(Vector3Stamped, rel(topics.disturbance),
                                               profile(DISTURBANCE))
-        self.sub_cmd = node.create_subscription(WrenchStamped, rel(topics.command),
-                                                self._on_command, profile(WRENCH))
+        #: the PX4 test double (input px4) and its ROS side, else None
+        self.px4: Any = None
+        if px4 is None:
+            self.sub_cmd = node.create_subscription(WrenchStamped, rel(topics.command),
+                                                    self._on_command, profile(WRENCH))
+        else:  # imported here: px4_msgs is needed only by this input
+            from quadnn_ros.stack_doubles.px4_link import Px4Link
+
+            self.px4 = Px4Link(node, self, Px4Double(px4, setup.airframe.board))
+            self.sub_cmd = self.px4.sub_mode
+            if not self.px4.double.armed:  # on the floor, motors off
+                self.session.set_command(Command(0.0, np.zeros(3)))
+            self.session.set_board(self.px4.double.board())
         self.sub_ref = node.create_subscription(PoseStamped, rel(topics.reference),
                                                 self._on_reference, profile(REFERENCE))
         #: realtime: the sim time now (by the wall clock, at most the next event), else None
@@ -325,15 +350,29 @@ class Vehicle:
         return f"vehicle {self.name}" if self.name else "the vehicle"
 
     def _on_command(self, msg: Any) -> None:
-        stamp, cmd = wrench_from_msg(msg)
+        self.take_command(*wrench_from_msg(msg))
+
+    def take_command(self, stamp: float, cmd: Command) -> None:
+        """A command stamped ``stamp`` (s): the newest for lockstep, applied now in realtime."""
         self.latest = (stamp, cmd)
         self.commands_received += 1
         if self.realtime is not None:  # applied from the sim time of its arrival
             s = self.session
             s.advance_to(max(s.t, min(self.realtime(), s.next_frame)))
-            s.set_command(cmd)
+            self.apply(cmd)
             self.delays.append(s.t - stamp)
             self.received_behind += int(self.behind())
+
+    def apply(self, cmd: Command) -> None:
+        """Hold ``cmd`` from now on (with the PX4 double's rate loop for its mode)."""
+        if self.px4 is not None:
+            self.session.set_board(self.px4.double.board())
+        self.session.set_command(cmd)
+
+    def now(self) -> float:
+        """The sim time a message arriving now is taken at."""
+        s = self.session
+        return s.t if self.realtime is None else max(s.t, min(self.realtime(), s.next_frame))
 
     def _on_reference(self, msg: Any) -> None:
         self.reference = pose_from_msg(msg)[1]
@@ -374,7 +413,8 @@ class Vehicle:
                 "unanswered_startup_ticks": self.unanswered_ticks,
                 "saturated_ticks": self.saturated_ticks,
                 "saturation_time_s": self.saturated_ticks * ctrl_period,
-                "max_error_m": self.max_error if self.reference is not None else None}
+                "max_error_m": self.max_error if self.reference is not None else None,
+                **({"px4": self.px4.summary()} if self.px4 is not None else {})}
 
 
 class DivergedError(RuntimeError):
@@ -444,7 +484,11 @@ class SimNode:
             validate(v, src)
         cfg, sim = self.setup.node, self.setup.sim
         self.ctrl_period = 1.0 / sim.control_rate
-        self.vehicles = [Vehicle(n, v, cfg.topics, cfg.seed + k)
+        if cfg.input == "px4" and len(vehicles) > 1:
+            raise ConfigError(src, "input", "'px4': the PX4 test double flies one vehicle "
+                                            "(PX4's topics are not namespaced here)")
+        px4 = cfg.px4 if cfg.input == "px4" else None
+        self.vehicles = [Vehicle(n, v, cfg.topics, cfg.seed + k, px4)
                          for k, v in enumerate(vehicles)]
         self.realtime = cfg.mode == "realtime"
         self._event_t = 0.0  # realtime: the sim time of the next event
@@ -626,9 +670,12 @@ class SimNode:
         if not self.realtime:
             self._frame_margin()
         self._publish_clock(t)
+        for v in self.vehicles:
+            if v.px4 is not None:
+                v.px4.update(t)
         if not self.realtime and k >= 1:
             for v, cmd in self._wait_commands(t):
-                v.session.set_command(cmd)
+                v.apply(cmd)
         limit = self.setup.sim.divergence_error
         for v in self.vehicles:
             self._publish_disturbance(v, t)
@@ -653,7 +700,8 @@ class SimNode:
 
         def missing() -> list[Vehicle]:
             return [v for v in self.vehicles
-                    if v.latest is None or v.latest[0] < t - STAMP_TOL]
+                    if (v.latest is None or v.latest[0] < t - STAMP_TOL)
+                    and not (v.px4 is not None and v.px4.stream_lost)]
 
         t0 = time.monotonic()
         resend = t0 + cfg.clock_republish
@@ -664,13 +712,20 @@ class SimNode:
             now = time.monotonic()
             if now > deadline:
                 late = [v for v in waiting if v.commands_used > 0]
+                for v in [v for v in late if v.px4 is not None]:
+                    # a PX4 controller that stops streaming is the double's watchdog's case
+                    v.px4.stream_lost = True
+                    self.node.get_logger().warning(
+                        f"no PX4 setpoint for t = {t:.6f} s within {cfg.command_timeout} s: "
+                        "going on without (the offboard watchdog decides)")
+                late = [v for v in late if v.px4 is None]
                 if late:
                     v = late[0]
                     last = "none" if v.latest is None else f"{v.latest[0]:.6f} s"
                     raise ProtocolError(
                         f"no {v.sub_cmd.topic_name} stamped >= {t:.6f} s within "
                         f"{cfg.command_timeout} s (last stamp: {last})")
-                for v in waiting:
+                for v in [v for v in waiting if v.commands_used == 0]:
                     v.unanswered_ticks += 1
                     if v.unanswered_ticks > cfg.startup.max_unanswered_ticks:
                         raise ProtocolError(
@@ -797,6 +852,8 @@ class SimNode:
                 out[key] = sum(vals) if key == "commands_received_behind" else max(vals)
         if len(self.vehicles) > 1 or self.vehicles[0].name:
             out["vehicles"] = per
+        elif self.vehicles[0].px4 is not None:
+            out["px4"] = per[""]["px4"]
         return out
 
 
