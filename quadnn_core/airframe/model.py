@@ -102,13 +102,19 @@ class StepInfo:
     rotor_thrust : (4,) clipped rotor thrust command, N (the thrusts acting without motor lag;
         with lag the actual thrusts approach it, see ``AirframeState.rotor_thrust``).
     T : collective thrust of ``rotor_thrust``, N.
-    tau : (3,) body torque of ``rotor_thrust``, N m.
+    moment_map : (3, 4) rotor thrusts -> body torque (the allocation matrix's rows 1-3).
     """
 
     saturated: bool
     rotor_thrust: FloatArray
     T: float
-    tau: FloatArray
+    moment_map: FloatArray
+
+    @property
+    def tau(self) -> FloatArray:
+        """(3,) body torque of ``rotor_thrust``, N m (computed when asked: most steps never
+        are)."""
+        return np.asarray(self.moment_map @ self.rotor_thrust)
 
 
 class RhsConstants(NamedTuple):
@@ -404,6 +410,11 @@ def wind_input(wd: Comps, fan: Any, w: WindConstants, ns: Ops = SCALAR) -> list[
     return [m[0] + g[0] * wd[0], m[1] + g[1] * wd[1], m[2] + g[2] * wd[2]]
 
 
+def _same_command(a: Command, b: Command) -> bool:
+    # by value: a Command's tau is a writable array
+    return bool(a.T == b.T) and a.tau.tolist() == b.tau.tolist()
+
+
 class Airframe:
     """The simulated vehicle; stateless apart from its parameters.
 
@@ -418,9 +429,11 @@ class Airframe:
         self.allocation = RotorAllocation(p.rotors)
         self._rc, rf = rhs_constants(p)
         self._rhs = make_rhs(self._rc, rf)
-        #: The last :meth:`accelerations` evaluation ``(state, y, u, rhs(y, u))``: the first RK4
-        #: stage of a step from that state with that command (:meth:`_first_stage`).
-        self._stage: tuple[AirframeState, list[float], list[float], list[float]] | None = None
+        #: The last :meth:`derivative` evaluation ``(state, cmd, T_c, saturated, y, u, rhs(y,
+        #: u))``: the allocation and first RK4 stage of a step from that state with that
+        #: command (:meth:`_first_stage`).
+        self._stage: tuple[AirframeState, Command, tuple[float, float, float, float], bool,
+                           list[float], list[float], list[float]] | None = None
         self._lag = p.rotors.time_constant > 0.0
         self._inv_tau = 1.0 / p.rotors.time_constant if self._lag else 0.0
         self._wind_on = p.wind.enabled
@@ -429,6 +442,7 @@ class Airframe:
         self._wind_c = WindConstants.of(p.wind)
         self._fan_window = (p.wind.fan_on, p.wind.fan_off)
         self._floor = p.floor
+        self._moment_map = _frozen(self.allocation.matrix[1:4].copy())
 
     @property
     def dt(self) -> float:
@@ -477,8 +491,8 @@ class Airframe:
         """``rhs(y, u)`` if :meth:`accelerations` evaluated exactly it at ``state`` (the
         simulator logs the true accelerations at each tick, then steps from there)."""
         st = self._stage
-        if st is not None and st[0] is state and st[1] == y and st[2] == u:
-            return st[3]
+        if st is not None and st[0] is state and st[4] == y and st[5] == u:
+            return st[6]
         return None
 
     def _pack(self, state: AirframeState) -> list[float]:
@@ -537,8 +551,12 @@ class Airframe:
                 f"dt = {dt} s exceeds {MAX_LAG_STEP_RATIO} x the motor time constant "
                 f"{self.params.rotors.time_constant} s (RK4 would be unstable)"
             )
-        T_c, saturated = self._command(cmd)
-        y = self._pack(state)
+        st = self._stage
+        if st is not None and st[0] is state and _same_command(st[1], cmd):
+            T_c, saturated, y = st[2], st[3], list(st[4])  # derivative() has them
+        else:
+            T_c, saturated = self._command(cmd)
+            y = self._pack(state)
         rhs = self._rhs
         t = state.t
         t_end = t + dt
@@ -586,7 +604,7 @@ class Airframe:
             saturated=saturated,
             rotor_thrust=_frozen(np.array(T_c)),
             T=s12 + s34,
-            tau=_frozen(self.allocation.matrix[1:4] @ np.array(T_c)),
+            moment_map=self._moment_map,
         )
         return nxt, info
 
@@ -611,11 +629,11 @@ class Airframe:
     def derivative(self, state: AirframeState, cmd: Command) -> list[float]:
         """The integrator state's derivative at ``state`` under ``cmd`` (:func:`make_rhs`'s
         layout, floats); it is the first RK4 stage of the next :meth:`step` from there."""
-        T_c, _ = self._command(cmd)
+        T_c, sat = self._command(cmd)
         y = self._pack(state)
         u = self._inputs(T_c, state.w_d.tolist(), state.t_next_wind - self._wind_Ts)
         k = self._rhs(y, u)
-        self._stage = (state, y, u, k)
+        self._stage = (state, cmd, T_c, sat, y, u, k)
         return k
 
     def disturbance(self, state: AirframeState) -> tuple[FloatArray, FloatArray]:
