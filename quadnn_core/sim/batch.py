@@ -746,6 +746,8 @@ class _Batch:
     def _events(self) -> None:
         """``VehicleSession._events_at_now``: airframe changes, mocap frames, board tick."""
         c, t = self.clock, self.t
+        if t < c.next_event() - TIME_TOL:  # most integrator steps: nothing due
+            return
         while c.change_due(t):
             self._rebuild_airframes(t)
         while (tf := c.frame_due(t)) is not None:
@@ -1014,11 +1016,11 @@ class _Batch:
             j, c = self.row, self.cols
             live = 1.0 if has is None else has  # zero diagnostics before the first pose
             psi_n = np.sqrt(psi_k[0] * psi_k[0] + psi_k[1] * psi_k[1] + psi_k[2] * psi_k[2])
-            for name, val in (
+            for name, val in (  # (a reference shared by the runs broadcasts: (1, 3))
                     ("p", p_t), ("v", y[3:6]), ("R", y[6:15]), ("Omega", y[15:18]),
-                    ("p_d", np.broadcast_to(pd, p_t.shape)), ("T", Tcmd), ("tau", tau),
-                    ("v_d", np.broadcast_to(vd, p_t.shape)), ("d_true", d_true),
-                    ("a_d", np.broadcast_to(ad, p_t.shape)), ("d_hat", dh * live),
+                    ("p_d", pd), ("T", Tcmd), ("tau", tau),
+                    ("v_d", vd), ("d_true", d_true),
+                    ("a_d", ad), ("d_hat", dh * live),
                     ("z_p", zp * live), ("theta_norms", np.sqrt(xx_k) * live),
                     ("psi_norm", psi_n * live)):
                 self.big[name][j, c] = val.T
@@ -1046,21 +1048,24 @@ class _Batch:
         tol = 1e-9  # quadnn_core.airframe.model._TIME_TOL
         if t_air >= self.t_wind_next - tol:
             due = np.flatnonzero(P.w_on & (t_air >= S.t_next_w - tol))
-            cnt = S.w_cnt[due]
-            S.wd[:, due] = self.w_tab[due, cnt].T
-            S.w_cnt[due] = cnt + 1
-            tn = S.t_next_w[due] + P.Ts[due]
+            # every run due (the common case: one sample time): slices, not gathers
+            ix: slice | IntArray = slice(None) if due.size == S.t_next_w.size else due
+            cnt = S.w_cnt[ix]
+            S.wd[:, ix] = self.w_tab[due, cnt].T
+            S.w_cnt[ix] = cnt + 1
+            Ts = P.Ts[ix]
+            tn = S.t_next_w[ix] + Ts
             late = tn <= t_air + tol
             while late.any():
-                tn = np.where(late, tn + P.Ts[due], tn)
+                tn = np.where(late, tn + Ts, tn)
                 late = tn <= t_air + tol
-            S.t_next_w[due] = tn
-            for b in due[S.w_cnt[due] >= self.w_block].tolist():
+            S.t_next_w[ix] = tn
+            for b in due[S.w_cnt[ix] >= self.w_block].tolist():
                 self._refill(b)
-            ts = tn - P.Ts[due]
-            wc = _take(P.wc, due)
+            ts = tn - Ts
+            wc = P.wc if isinstance(ix, slice) else _take(P.wc, due)
             fan = (wc.fan_on - tol <= ts) & (ts < wc.fan_off - tol)
-            S.uw[:, due] = wind_input(S.wd[:, due], fan, wc, ROWS)
+            S.uw[:, ix] = wind_input(S.wd[:, ix], fan, wc, ROWS)
             self.t_wind_next = float(S.t_next_w[P.w_on].min())
         if self.t_wind_next < t_end - tol:
             raise RuntimeError("simulate_batch: a wind sample boundary fell inside an "

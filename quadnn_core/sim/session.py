@@ -61,6 +61,11 @@ class EventClock:
             self.k_int += 1
         return t_next
 
+    def next_event(self) -> float:
+        """The time of the next airframe change, frame or board tick (s; inf: none)."""
+        kb = self.k_board * self.board_period if self.board_period < math.inf else math.inf
+        return min(self.next_frame, kb, self.changes[0] if self.changes else math.inf)
+
     def change_due(self, t: float) -> bool:
         """Whether an airframe change falls at ``t`` (taken)."""
         if self.changes and self.changes[0] <= t + TIME_TOL:
