@@ -211,7 +211,7 @@ def simulate(
                 next_progress = t + PROGRESS_PERIOD
             session.advance_to(t)
             _close_row(log, row, session)
-            truth = session.state.vehicle()
+            truth = session.state.vehicle_view()
             if mocap:
                 for smp in session.frames_available(t):
                     loop.on_pose(t, smp.stamp, smp.p, rot_to_quat(smp.R))
