@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from ros_helpers_controller import NODE, status_values, write_params
+from ros_helpers_controller import NODE, status_values
 from ros_inprocess import InProcessRig, inprocess_node
 
 from msg_bridge import interfaces as ifc
@@ -23,6 +23,9 @@ from msg_bridge import interfaces as ifc
 pytestmark = pytest.mark.timeout(240)
 
 COMMANDED = {"flight": "commanded"}
+#: The vehicle of the plant and the node's parameters: the experimental setting (100 Hz mocap,
+#: 45 Hz commands, a 20 % mass error), as the ROS closed loop flies it.
+PLANT_SCENARIO = "clelia_mass"
 HOVER_T = 0.247 * 9.81  # N, the example vehicle's weight (params/controller.yaml model)
 
 
@@ -50,7 +53,7 @@ class PlantRig(InProcessRig):
         from quadnn_tools.params_files import load_scenario, resolve_run
 
         super().__init__(params, clock_step=0.005, **kwargs)
-        run = resolve_run(load_scenario("hover"))
+        run = resolve_run(load_scenario(PLANT_SCENARIO))
         air = Airframe(run.airframe)
         ned = np.array([start_enu[0], -start_enu[1], -start_enu[2]])
         self.t0_ns = self.sim_time_ns
@@ -112,9 +115,21 @@ class PlantRig(InProcessRig):
         pubs[topic].publish(msg)
 
 
+def plant_params(path: Path, overrides: dict[str, Any] | None = None) -> Path:
+    """The controller's params file of the ROS closed loop over the ``clelia_mass`` scenario's
+    vehicle (:func:`quadnn_ros.closed_loop.node_params`), with flight phases."""
+    from quadnn_ros.closed_loop import dump_params, node_params
+    from quadnn_tools.params_files import load_scenario, resolve_run
+
+    ctrl, _sim = node_params(resolve_run(load_scenario(PLANT_SCENARIO)), controller="nn", seed=0)
+    ctrl.update(COMMANDED, **(overrides or {}))
+    dump_params(path, NODE, ctrl)
+    return path
+
+
 def _airborne(tmp_path: Path, overrides: dict[str, Any] | None = None) -> PlantRig:
     """A node with flight phases over the plant, armed and hovering at 1 m."""
-    params = write_params(tmp_path / "controller.yaml", {**COMMANDED, **(overrides or {})})
+    params = plant_params(tmp_path / "controller.yaml", overrides)
     r = PlantRig(params)
     try:
         r.advance(0.5)
@@ -188,28 +203,31 @@ def test_phase_limits_are_node_parameters_checked_when_changed_live(tmp_path: Pa
 def test_go_to_1_m_sideways_arrives_within_3_cm_and_a_goal_outside_the_fence_is_refused(
         tmp_path: Path) -> None:
     from msg_bridge.commands import goal_to_msg, request_from_msg
+    from msg_bridge.messages import pose_from_msg
 
     r = _airborne(tmp_path)
     try:
-        start = r.p_ned().copy()
-        goal = start + np.array([0.0, 1.0, 0.0])
+        goal = r.p_ned() + np.array([0.0, 1.0, 0.0])
         goal[2] = -1.0
         r.publish(ifc.GOAL.name, goal_to_msg(goal))
         r.wait_phase("track", 0.5)
         t_sent = r.sim_time_ns
-        r.wait_phase("hover", 3.0)
+        r.wait_phase("hover", 3.0)  # the segment's end
         assert (r.sim_time_ns - t_sent) * 1e-9 <= 2.05  # a 1 m go-to within 2 s
-        r.advance(0.2)
         assert np.linalg.norm(r.p_ned() - goal) < 0.03
-        # a goal outside the fence: refused with the reason, the vehicle holds
-        n = len(r.requests)
+        # a goal outside the fence: refused with the reason; the vehicle holds the goal
+        n, n_ref, n_truth = len(r.requests), r.reference.count(), len(r.truth)
         r.publish(ifc.GOAL.name, goal_to_msg(np.array([50.0, 0.0, -1.0])))
         rec = r.until(lambda: r.requests[n:] and request_from_msg(r.requests[n]), 0.5,
                       "the refusal")
         assert not rec.ok and "outside the fence" in rec.message and "holding" in rec.message
         r.advance(1.0)
         assert r.tick_phase() == "hover"
-        assert np.linalg.norm(r.p_ned() - goal) < 0.03
+        held = np.array([pose_from_msg(m)[1] for _, m in r.reference.since(n_ref)])
+        assert len(held) > 40 and np.abs(held - goal).max() < 1e-9
+        # (the vehicle itself still settles from the go-to: within 6 cm at 45 Hz with the
+        # 20 % mass error of the experimental setting)
+        assert max(float(np.linalg.norm(p - goal)) for _, p in r.truth[n_truth:]) < 0.1
     finally:
         r.close()
 
@@ -225,7 +243,7 @@ def test_a_new_goal_mid_segment_is_followed_continuously(tmp_path: Path) -> None
         r.publish(ifc.GOAL.name, goal_to_msg(here + np.array([2.0, 0.0, 0.0])))
         r.advance(0.8)  # mid-segment, moving
         r.publish(ifc.GOAL.name, goal_to_msg(here + np.array([0.0, 1.5, -0.3])))
-        r.wait_phase("hover", 6.0)
+        r.wait_phase("hover", 10.0)
         r.advance(0.5)
         refs = [pose_from_msg(m) for _, m in r.reference.since(n_ref)]
         t = np.array([s for s, _, _ in refs])

@@ -374,6 +374,17 @@ class ControlLoop:
         if cm is None:
             return Reply(False, f"{action} refused: this controller flies a fixed trajectory "
                                 "(it was built without flight phases)")
+        try:
+            reply = self._request(cm, t, action, args)
+        except ValueError as exc:  # a plan within the limits does not exist
+            reply = Reply(False, f"{action} refused: {exc}; holding")
+        self._take_phase_transitions()
+        self.events.append(Event("info" if reply.ok else "warning",
+                                 f"{action} at t = {t:.3f} s: {reply.message}", None))
+        return reply
+
+    def _request(self, cm: Commander, t: float, action: str,
+                 args: dict[str, object]) -> Reply:
         state = self._direct if self._direct is not None else self.estimator.estimate()
         if action == "arm":
             if self.failsafe.mode is not Mode.NOMINAL:
@@ -402,9 +413,6 @@ class ControlLoop:
         else:
             reply = Reply(False, f"unknown request {action!r} (expected arm, takeoff, goto, "
                                  "track, land or disarm)")
-        self._take_phase_transitions()
-        self.events.append(Event("info" if reply.ok else "warning",
-                                 f"{action} at t = {t:.3f} s: {reply.message}", None))
         return reply
 
     def _take_phase_transitions(self) -> None:

@@ -208,11 +208,10 @@ class Commander:
             return Reply(False, f"go-to refused: goal {why}; holding")
         here = self._state(t)
         end = State.rest(g, here.yaw if yaw is None else float(yaw))
-        seg = plan(here, end, self.params.max_speed, self.params.max_acc)
-        self.ref.add(t, seg)
-        self._done_at = t + seg.T
-        self._go(t, Phase.TRACK, f"go-to {np.round(g, 3).tolist()} m in {seg.T:.2f} s")
-        return Reply(True, f"going to {np.round(g, 3).tolist()} m (NED) in {seg.T:.2f} s")
+        T = self._plan_from(t, here, end)
+        self._done_at = t + T
+        self._go(t, Phase.TRACK, f"go-to {np.round(g, 3).tolist()} m in {T:.2f} s")
+        return Reply(True, f"going to {np.round(g, 3).tolist()} m (NED) in {T:.2f} s")
 
     def track(self, t: float, trajectory: Trajectory | str,
               duration: float | None = None) -> Reply:
@@ -241,12 +240,11 @@ class Commander:
                                     f"{why}; holding")
         here = self._state(t)
         first = State.of(traj.sample(0.0))
-        conn = plan(here, first, self.params.max_speed, self.params.max_acc)
-        self.ref.add(t, conn)
-        self.ref.add(t + conn.T, Shifted(traj))
-        self._done_at = math.inf if duration is None else t + conn.T + duration
+        T = self._plan_from(t, here, first)
+        self.ref.add(t + T, Shifted(traj))
+        self._done_at = math.inf if duration is None else t + T + duration
         self._go(t, Phase.TRACK, f"trajectory {getattr(traj, 'name', '?')} after a "
-                                 f"{conn.T:.2f} s segment to its start")
+                                 f"{T:.2f} s segment to its start")
         return Reply(True, f"tracking {getattr(traj, 'name', 'trajectory')}")
 
     def land(self, t: float) -> Reply:
@@ -374,6 +372,24 @@ class Commander:
 
     def _state(self, t: float) -> State:
         return State.of(self.ref.sample(t))
+
+    def _plan_from(self, t: float, here: State, end: State) -> float:
+        """Add the segment from the reference's state ``here`` at ``t`` to ``end`` within the
+        limits; when no single segment keeps them (a reversal at speed: the start's jerk makes
+        a long one overshoot), a brake to a stop first, then the segment from there. Returns
+        the time to ``end`` (s); raises ValueError when neither plan exists."""
+        v, a = self.params.max_speed, self.params.max_acc
+        try:
+            seg = plan(here, end, v, a)
+        except ValueError:
+            stop = plan(here, stop_state(here, v, a), v, a)
+            rest = State.of(stop.sample(stop.T))
+            seg = plan(rest, end, v, a)
+            self.ref.add(t, stop)
+            self.ref.add(t + stop.T, seg)
+            return stop.T + seg.T
+        self.ref.add(t, seg)
+        return seg.T
 
     def _outside(self, p: FloatArray) -> str | None:
         lo, hi = np.array(self.params.fence_min), np.array(self.params.fence_max)
