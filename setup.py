@@ -40,6 +40,7 @@ setup(
             "controller = quadnn_ros.nodes.controller:main",
             "sim = quadnn_ros.nodes.sim:main",
             "recorder = quadnn_ros.nodes.recorder:main",
+            "mission = quadnn_ros.nodes.mission:main",
             "replay = quadnn_ros.cli:replay_main",
         ],
     },

@@ -224,6 +224,14 @@ ARM_SERVICE, TAKEOFF_SERVICE, LAND_SERVICE, DISARM_SERVICE = "~/arm", "~/takeoff
     "~/disarm"
 #: ``~/start/<name>``: fly the named trajectory of ``reference.*`` (clelia, figure8, hover, ...).
 START_SERVICE_PREFIX = "~/start/"
+#: The mission runner (``make run``'s operator: it calls the controller's services).
+MISSION_NODE = "quadnn_mission"
+
+
+def node_service(node: str, service: str) -> str:
+    """A node's private service (``~/arm``) as a peer names it, relative (``quadnn_controller/
+    arm``: resolved in the peer's namespace, so a vehicle's runner finds its controller)."""
+    return f"{node}/{service.removeprefix('~/')}"
 
 
 def by_name(name: str) -> Topic | None:
@@ -328,6 +336,7 @@ __all__ = [
     "GOAL",
     "GROUND_TRUTH",
     "LAND_SERVICE",
+    "MISSION_NODE",
     "PARAMETER_EVENTS",
     "POSE",
     "PX4_MOCAP_ODOMETRY",
@@ -371,6 +380,7 @@ __all__ = [
     "fully_qualified",
     "key_matches",
     "namespace_of",
+    "node_service",
     "params_key",
     "parse_tick_source",
     "resolve",

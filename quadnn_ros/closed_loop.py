@@ -14,6 +14,13 @@ controller with SIGINT (then SIGTERM, then SIGKILL), reads the bag back and writ
 - ``DIR/flight.png``: the paper's Fig. 5 (``quadnn plot``) of the recorded flight;
 - ``DIR/controller.yaml``, ``sim.yaml``, ``recorder.yaml`` and ``logs/*.log``.
 
+``--mission FILE`` (``make run``: ``params/missions/clelia.yaml``) flies a commanded flight
+instead: the vehicle starts at rest on the floor below the scenario's start, the controller
+runs its flight phases (``flight: commanded``, the file's ``phases`` as ``phases.*``), and the
+mission runner node (:mod:`quadnn_ros.nodes.mission`) sends the steps through the controller's
+services over DDS; ``metrics.json`` then holds ``phases`` (per flight phase) and ``mission``
+(its outcome), and ``flight.png`` shades the phases.
+
 Ctrl-C (or SIGTERM) at any point stops every child (each runs in its own process group, and
 dies with this process via ``PR_SET_PDEATHSIG``); the recorder closes the bag on SIGINT.
 Exit codes: 0 completed, 1 the loop failed (a node died or timed out), 2 bad input, 3 the run
@@ -43,6 +50,7 @@ import yaml
 from msg_bridge.interfaces import (
     CONTROLLER_NODE,
     CONTROLLER_OUTPUTS,
+    MISSION_NODE,
     RECORDER_NODE,
     SIM_NODE,
     params_key,
@@ -55,7 +63,7 @@ from quadnn_core.trajectories import TRAJECTORIES
 from quadnn_tools.params_files import RunConfig, load_scenario, resolve_run
 
 CONTROLLER_TOPICS = tuple(t.name for t in CONTROLLER_OUTPUTS)
-NODES = ("controller", "recorder", "sim")
+NODES = ("controller", "recorder", "sim", "mission")
 #: Exit codes of the sim node (quadnn_ros.nodes.sim).
 SIM_OK, SIM_NONFINITE = 0, 3
 _PR_SET_PDEATHSIG = 1
@@ -348,7 +356,7 @@ def run_closed_loop(scenario: str, out_dir: Path | str, *, duration: float | Non
                     timeout: float | None = None, domain: int | None = None,
                     frame_margin: float | None = None, mode: str = "lockstep",
                     sim_extra: dict[str, Any] | None = None,
-                    vehicles: int = 1) -> dict[str, Any]:
+                    vehicles: int = 1, mission: Path | None = None) -> dict[str, Any]:
     """Fly ``scenario`` through the ROS nodes; returns the metrics (also written).
 
     ``mode``: the sim's (``lockstep`` | ``realtime``); ``sim_extra``: more sim parameters
@@ -363,7 +371,10 @@ def run_closed_loop(scenario: str, out_dir: Path | str, *, duration: float | Non
     if controller not in CONTROLLERS:
         raise ConfigError("", "controller", f"unknown controller {controller!r}")
     sc = load_scenario(scenario)
-    overrides = {} if duration is None else {"duration": float(duration)}
+    overrides: dict[str, Any] = {} if duration is None else {"duration": float(duration)}
+    if mission is not None:  # at rest on the floor below the scenario's start
+        x, y, _z = resolve_run(sc).sim.initial_position
+        overrides.update(initial_position=[x, y, 0.0], initial_velocity=[0.0, 0.0, 0.0])
     run = resolve_run(sc, sim_overrides=overrides)
     files = LoopFiles(Path(out_dir))
     fleet = [(name, LoopFiles(files.out / name) if name else files)
@@ -375,6 +386,8 @@ def run_closed_loop(scenario: str, out_dir: Path | str, *, duration: float | Non
     files.sim_summary.unlink(missing_ok=True)
     write_params_files(run, files, controller=controller, seed=seed, frame_margin=frame_margin,
                        mode=mode, sim_extra=sim_extra, vehicles=fleet)
+    if mission is not None:
+        _mission_params(files, fleet, mission)
     domain = random.SystemRandom().randint(100, 200) if domain is None else domain
     limit = timeout if timeout is not None else 120.0 + 2.0 * run.sim.duration * len(fleet)
     kids = Children(ros_env(domain), files.logs)
@@ -384,11 +397,15 @@ def run_closed_loop(scenario: str, out_dir: Path | str, *, duration: float | Non
             for name, vf in fleet:
                 kids.start("controller", vf.controller_yaml, name)
                 kids.start("recorder", vf.recorder_yaml, name)
+                if mission is not None:
+                    kids.start("mission", vf.out / MISSION_YAML, name)
             sim = kids.start("sim", files.sim_yaml)
             peers = [n for n in kids.procs if n != "sim"]
             deadline = t0 + limit
             while sim.poll() is None:
                 for name in peers:
+                    if name.startswith("mission") and kids.procs[name].poll() in (0, 1):
+                        continue  # done or failed: its summary says which
                     if kids.procs[name].poll() is not None:
                         raise LoopError(f"{name} exited with {kids.procs[name].returncode}: "
                                         f"{kids.log_tail(name)}")
@@ -419,6 +436,8 @@ def run_closed_loop(scenario: str, out_dir: Path | str, *, duration: float | Non
         m = flight_metrics(log, run, {**summary, **summary.get("vehicles", {}).get(name, {})},
                            ss_start=ss_start)
         m["wall_time_s"] = wall
+        if mission is not None:
+            m.update(_mission_metrics(log, vf))
         m["closed_loop"] = {**loop, "rows": len(log.t), "message_counts": counts}
         vf.metrics.write_text(json.dumps(m, indent=2) + "\n")
         who = f"{name}, " if name else ""
@@ -429,6 +448,43 @@ def run_closed_loop(scenario: str, out_dir: Path | str, *, duration: float | Non
     if len(fleet) == 1:
         return out[""]
     return {"vehicles": out, "closed_loop": loop}
+
+
+MISSION_YAML, MISSION_SUMMARY = "mission.yaml", "mission_summary.json"
+
+
+def _mission_params(files: LoopFiles, fleet: list[tuple[str, LoopFiles]], mission: Path) -> None:
+    """A commanded flight: the controllers' flight phases (the mission file's ``phases`` as
+    ``phases.*``), one more ``/clock`` reader for the sim to wait for per vehicle, and the
+    mission runners' params files."""
+    from quadnn_core.config import to_mapping
+    from quadnn_tools.cli import load_mission
+
+    _steps, phases = load_mission(mission)  # checked here: a bad file stops before any node
+    for _name, vf in fleet:
+        doc = yaml.safe_load(vf.controller_yaml.read_text())
+        params = doc[params_key(CONTROLLER_NODE)]["ros__parameters"]
+        params.update(flight="commanded", phases={k: _ros_value("double_array" if isinstance(
+            v, list | tuple) else "double", v) for k, v in to_mapping(phases).items()})
+        dump_params(vf.controller_yaml, CONTROLLER_NODE, params)
+        (vf.out / MISSION_SUMMARY).unlink(missing_ok=True)
+        dump_params(vf.out / MISSION_YAML, MISSION_NODE, {
+            "mission": str(Path(mission).resolve()), "use_sim_time": True,
+            "summary_path": str(vf.out / MISSION_SUMMARY)})
+    doc = yaml.safe_load(files.sim_yaml.read_text())
+    sim = doc[params_key(SIM_NODE)]["ros__parameters"]
+    sim["startup"]["clock_subscribers"] += len(fleet)
+    dump_params(files.sim_yaml, SIM_NODE, sim)
+
+
+def _mission_metrics(log: SimLog, vf: LoopFiles) -> dict[str, Any]:
+    """The metrics per flight phase and the mission runner's outcome."""
+    from quadnn_core.metrics import phase_metrics
+
+    path = vf.out / MISSION_SUMMARY
+    outcome = json.loads(path.read_text()) if path.exists() else {
+        "done": False, "failed": "the mission runner left no summary", "log": []}
+    return {"phases": phase_metrics(log), "mission": outcome}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -451,6 +507,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--vehicles", type=int, default=1,
                    help="fly this many vehicles (uav1 ... uavN, seed + k) with one sim, each "
                         "with its own controller and recorder under /uavK")
+    p.add_argument("--mission", type=Path, default=None, metavar="FILE",
+                   help="fly a mission file from the floor through the controller's services "
+                        "(params/missions/clelia.yaml): metrics per flight phase")
     p.add_argument("--write-params", type=Path, default=None, metavar="DIR",
                    help="only write DIR/controller.yaml and DIR/sim.yaml for the scenario "
                         "(complete params files for nodes started by hand) and exit")
@@ -473,7 +532,7 @@ def main(argv: list[str] | None = None) -> int:
                             controller=args.controller, ss_start=args.ss_start,
                             timeout=args.timeout, domain=args.domain,
                             frame_margin=args.frame_margin, mode=args.mode,
-                            vehicles=args.vehicles)
+                            vehicles=args.vehicles, mission=args.mission)
     except ConfigError as exc:
         print(f"closed_loop: error: {exc}", file=sys.stderr)
         return 2
@@ -493,13 +552,19 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{args.scenario} {args.controller}{who} seed={args.seed + k}: {vm['status']}, "
               f"steady-state mean error {'n/a' if ss is None else f'{100.0 * ss:.2f} cm'} "
               f"(t >= {vm['ss_start_s']:g} s)")
+        if "mission" in vm:
+            ms = vm["mission"]
+            print(f"mission {'done' if ms['done'] else 'FAILED: ' + str(ms['failed'])}; "
+                  + ", ".join(f"{ph} {pm['duration_s']:.1f} s mean {100 * pm['mean_err_m']:.2f}"
+                              f" cm" for ph, pm in vm["phases"].items()))
         files = LoopFiles(args.out / name) if name else LoopFiles(args.out)
         for p in (files.metrics, files.bag, files.plot):
             print(p)
     print(f"{next(iter(fleet.values()))['duration_s'] + 0.0:.1f} s flown in "
           f"{cl['wall_time_s']:.1f} s wall, x{cl['real_time_factor']:.2f} real time (sim loop "
           f"alone x{cl['sim_loop_real_time_factor'] or math.nan:.2f})")
-    done = all(vm["status"] == ExitStatus.COMPLETED.value for vm in fleet.values())
+    done = all(vm["status"] == ExitStatus.COMPLETED.value
+               and vm.get("mission", {"done": True})["done"] for vm in fleet.values())
     return 0 if done else 3
 
 

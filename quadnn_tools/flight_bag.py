@@ -40,6 +40,7 @@ import yaml
 from msg_bridge import interfaces as ifc
 from msg_bridge.bag import Bag, BagError, open_bag
 from msg_bridge.encoding import RUN_RECORD
+from quadnn_core.control.phases import Phase
 from quadnn_core.sim import ExitStatus, SimLog
 from quadnn_tools.topics import FlightTopics, candidates
 
@@ -218,6 +219,13 @@ def read_flight(path: Path | str | Bag, topics: FlightTopics | None = None
                                                    kv["theta_norms"].strip("[]").split(",")]))
                 except ValueError:
                     pass
+    # the flight phase of each command (a commanded flight's ticks name it)
+    phase_of: dict[int, int] = {}
+    codes = {ph.value: i for i, ph in enumerate(Phase)}
+    for m in bag.messages([tp.tick]) if counts.get(tp.tick, 0) else ():
+        name = ifc.parse_tick_source(bag.decode(m).source)[2]
+        if name in codes:
+            phase_of[m.publish_time] = codes[name]
     rows = [s for s in stamps if s in truth]
     log = SimLog.allocate(len(rows))
     theta.sort()
@@ -230,6 +238,7 @@ def read_flight(path: Path | str | Bag, topics: FlightTopics | None = None
         p_d = ref.get(s, p_d)
         log.p_d[i] = p_d
         log.T[i], log.tau[i] = cmds[s].T, cmds[s].tau
+        log.phase[i] = phase_of.get(s, -1)
         log.d_true[i] = d_true.get(s, np.full(3, np.nan))
         log.d_hat[i] = d_hat.get(s, np.full(3, np.nan))
         while j < len(theta) and theta[j][0] <= s:
@@ -309,6 +318,27 @@ def bag_metrics(path: Path | str, *, ss_start: float | None = None,
     return m
 
 
+#: Shading of each flight phase in the time plots.
+PHASE_COLOURS = {Phase.IDLE: "0.6", Phase.ARMED: "tab:olive", Phase.TAKEOFF: "tab:orange",
+                 Phase.HOVER: "tab:cyan", Phase.TRACK: "tab:green", Phase.LAND: "tab:purple"}
+
+
+def phase_spans(log: SimLog) -> list[tuple[float, float, Phase]]:
+    """``(t_start, t_end, phase)`` of each run of rows in one phase (none: no phases)."""
+    phases, out = list(Phase), []
+    code = log.phase
+    i = 0
+    while i < len(code):
+        j = i
+        while j + 1 < len(code) and code[j + 1] == code[i]:
+            j += 1
+        if code[i] >= 0:
+            end = float(log.t[j + 1]) if j + 1 < len(code) else float(log.t[j])
+            out.append((float(log.t[i]), end, phases[int(code[i])]))
+        i = j + 1
+    return out
+
+
 def plot_fig5(log: SimLog, path: Path | str, *, title: str = "",
               ss_start: float | None = None) -> None:
     """The paper's Fig. 5 from a flight log: 3-D path vs reference with two plane views,
@@ -343,10 +373,13 @@ def plot_fig5(log: SimLog, path: Path | str, *, title: str = "",
         ax.set_aspect("equal", adjustable="datalim")
         ax.grid(alpha=0.3)
 
+    panels: list[Any] = []
+
     def panel(r: int, c: int, ylabel: str) -> Any:
         ax = fig.add_subplot(gs[r, c])
         ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
+        panels.append(ax)
         return ax
 
     err = 100.0 * log.error_norm
@@ -376,6 +409,15 @@ def plot_fig5(log: SimLog, path: Path | str, *, title: str = "",
         ax.plot(t, log.d_hat[:, i], color="tab:red", lw=0.8, label=r"$\hat d$")
         ax.set_xlabel("t (s)")
         ax.legend(fontsize=7)
+    spans = phase_spans(log)  # a commanded flight: its phases shaded, named on the first
+    labelled: set[Phase] = set()
+    for k, ax in enumerate(panels):
+        for t0, t1, ph in spans:
+            name = ph.value if k == 0 and ph not in labelled else None
+            labelled.add(ph)
+            ax.axvspan(t0, t1, color=PHASE_COLOURS[ph], alpha=0.15, lw=0, label=name)
+    if spans:
+        panels[0].legend(fontsize=7, loc="upper right")
     fig.suptitle(title or "flight")
     fig.tight_layout()
     out = Path(path)

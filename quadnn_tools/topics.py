@@ -41,6 +41,7 @@ class FlightTopics:
     d_true: str = ifc.DISTURBANCE.name
     d_hat: str = ifc.DISTURBANCE_ESTIMATE.name
     status: str = ifc.STATUS.name
+    tick: str = ifc.TICK.name
 
     @classmethod
     def resolve(cls, namespace: str = "", *, pose: str | None = None,
