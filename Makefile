@@ -61,8 +61,8 @@ pytest: $(STAMP) $(PX4_STAMP)
 	$(VENV_BIN)/pytest -n $(PYTEST_JOBS) --dist loadfile $(PYTEST_ARGS)
 
 run: $(STAMP) $(PX4_STAMP)
-	$(VENV_PY) -m quadnn_ros.closed_loop --scenario clelia_mass --duration 60 --out "$(OUT)" \
-	  --vehicles $(VEHICLES)
+	$(VENV_PY) -m quadnn_ros.closed_loop --scenario clelia_mass \
+	  --mission params/missions/clelia.yaml --duration 70 --out "$(OUT)" --vehicles $(VEHICLES)
 
 # Re-record the golden bags of test/data (when a controller's behaviour changes on purpose).
 golden: $(STAMP) $(PX4_STAMP)

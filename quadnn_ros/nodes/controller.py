@@ -74,6 +74,18 @@ stream that does not come back still ends in HOLD and DISARMED. Before the first
 ``~/reset``) nothing is commanded. State, transitions (time, from, to, reason) and the time of
 the last one are in the status (``failsafe.*``) and each transition is logged.
 
+Commanded flight (``flight: commanded``; default ``fixed``: the reference flies from the first
+pose). The control stack runs its flight phases (:mod:`quadnn_core.control.phases`, limits at
+``phases.*``, live): services ``~/arm``, ``~/takeoff``, ``~/land``, ``~/disarm`` and one
+``~/start/<name>`` per trajectory type of ``reference.*`` (``std_srvs/Trigger``; ``success``
+false with the reason of a refusal), go-to goals on ``topics.goal`` (``PoseStamped``, ENU; a
+zero quaternion keeps the yaw) and trajectories on ``topics.trajectory``
+(``MultiDOFJointTrajectory``, :mod:`msg_bridge.commands`). Each request is applied at once at
+the node clock, on the newest poses, and recorded on ``topics.requests`` with its answer and
+the stamp of the newest pose taken; ``quadnn/tick`` counts the requests and names the phase,
+so ``quadnn replay --check`` re-applies them where the node did. With ``flight: fixed`` the
+services answer with the refusal.
+
 Output guards (:func:`quadnn_core.guards.guard_command`): every command, the law's or the
 failsafe's, is clamped to ``T in [0, limits.thrust_max]`` and ``|tau_i| <= limits.torque_max[i]``
 (saturations counted, ``saturation.*``). Anti-windup: the update a tick with a clamped law command

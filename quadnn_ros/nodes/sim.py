@@ -20,7 +20,8 @@ Modes (``mode``):
   ``clock_republish`` s, then it fails) until a command stamped ``>= t_k - 1e-6`` arrives,
   holds it from ``t_k`` on and publishes ``d(t_k)``. The controller's first timer tick is
   ``t_1`` (an rclpy timer fires one period after its creation): until its first command the
-  vehicle holds the hover thrust of the true airframe, and a tick it does not answer within
+  vehicle holds the hover thrust of the true airframe (zero thrust when it starts on the
+  floor), and a tick it does not answer within
   ``startup.first_command_timeout`` is skipped (counted; more than
   ``startup.max_unanswered_ticks`` fail the run). The clock never steps by more than one
   control period. The node exits 0 after ``sim.duration``. Every output is a function of the
@@ -292,8 +293,12 @@ class Vehicle:
                                         v0=np.array(sim.initial_velocity)),
             np.random.default_rng(seed), MocapSensor(setup.faults.mocap_params(sim.mocap)),
             setup.faults)
-        # Before the controller's first tick (t_1) the vehicle is handed over in hover.
-        self.session.set_command(Command(setup.airframe.hover_thrust, np.zeros(3)))
+        # Before the controller's first tick (t_1) the vehicle is handed over in hover, or at
+        # rest with the rotors off when it starts on the floor (NED z >= 0: a commanded flight,
+        # as simulate() starts one; hover thrust there would float it in ground effect).
+        on_floor = float(sim.initial_position[2]) >= 0.0
+        self.session.set_command(Command(0.0 if on_floor else setup.airframe.hover_thrust,
+                                         np.zeros(3)))
 
         def rel(topic: str) -> str:
             return f"{self.name}/{topic}" if self.name and not topic.startswith("/") else topic

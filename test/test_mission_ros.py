@@ -1,0 +1,74 @@
+"""A commanded flight through the real nodes over DDS (``make run``'s path, a shorter mission).
+
+The controller, sim, recorder and mission runner run as separate processes
+(:func:`quadnn_ros.closed_loop.run_closed_loop` with ``mission``): from rest on the floor the
+runner arms, takes off, sends a go-to goal, starts the named Clelia trajectory, lands and the
+controller disarms on touchdown; the bag it leaves recomputes exactly (``replay --check``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+from ros_helpers_controller import random_domain
+
+pytestmark = [pytest.mark.ros, pytest.mark.timeout(400)]
+
+pytest.importorskip("rclpy")
+
+#: A short mission over the clelia_mass vehicle (its start is at x = 1 m, y = 0).
+STEPS = [{"do": "wait", "seconds": 0.5}, {"do": "arm"}, {"do": "wait", "seconds": 0.5},
+         {"do": "takeoff", "height": 1.0}, {"do": "wait", "seconds": 1.0},
+         {"do": "goto", "goal": [1.0, 0.5, -1.0]}, {"do": "wait", "seconds": 0.5},
+         {"do": "track", "trajectory": "clelia", "duration": 3.0},
+         {"do": "land"}]
+FLIGHT = ["armed", "takeoff", "hover", "track", "land"]
+
+
+def _fly(tmp_path: Path, mode: str) -> tuple[dict[str, Any], Path]:
+    from quadnn_ros.closed_loop import run_closed_loop
+
+    mission = tmp_path / "mission.yaml"
+    mission.write_text(yaml.safe_dump({"steps": STEPS, "phases": {"takeoff_speed": 0.5}}))
+    out = tmp_path / mode
+    m = run_closed_loop("clelia_mass", out, duration=32.0, mission=mission,
+                        domain=random_domain(), mode=mode)
+    return m, out
+
+
+def _check(m: dict[str, Any], out: Path, track_bound: float | None) -> None:
+    from quadnn_tools.flight_bag import read_flight
+    from quadnn_tools.replay import check_bag
+
+    assert m["mission"]["done"], m["mission"]
+    assert m["status"] == "completed"
+    assert list(m["phases"]) == FLIGHT
+    sent = [step for _t, step, _ok, _msg in m["mission"]["log"] if step != "wait"]
+    assert sent == ["arm", "takeoff", "goto", "track", "land"]
+    log, _counts = read_flight(out / "flight.mcap")
+    # it started at rest on the floor and ended there, disarmed (IDLE sends zero thrust)
+    assert abs(log.p[0, 2]) < 1e-6 and np.linalg.norm(log.v[0]) < 1e-6
+    assert abs(log.p[-1, 2]) < 0.01 and log.phase[-1] == 0 and log.T[-1] == 0.0
+    if track_bound is not None:
+        assert m["phases"]["track"]["mean_err_m"] < track_bound
+    report = check_bag(out / "flight.mcap")
+    assert report.ok, report.text()
+    assert any("recorded request(s)" in n for n in report.notes)
+
+
+def test_the_mission_flies_from_the_floor_through_the_services_and_replays_exactly(
+        tmp_path: Path) -> None:
+    m, out = _fly(tmp_path, "lockstep")
+    _check(m, out, 0.05)
+    assert (out / "flight.png").stat().st_size > 10_000
+
+
+def test_the_mission_flies_in_real_time_and_replays_exactly(tmp_path: Path) -> None:
+    # how well it tracks in real time depends on the machine's load (bench/, the README's
+    # realtime table); that it flies every step and replays exactly does not
+    m, out = _fly(tmp_path, "realtime")
+    _check(m, out, None)
