@@ -549,10 +549,16 @@ def main(argv: list[str] | None = None) -> int:
     for k, (name, vm) in enumerate(fleet.items()):
         ss = vm["ss_mean_err_m"]
         who = f" {name}" if name else ""
-        print(f"{args.scenario} {args.controller}{who} seed={args.seed + k}: {vm['status']}, "
-              f"steady-state mean error {'n/a' if ss is None else f'{100.0 * ss:.2f} cm'} "
-              f"(t >= {vm['ss_start_s']:g} s)")
-        if "mission" in vm:
+        if "mission" not in vm:
+            print(f"{args.scenario} {args.controller}{who} seed={args.seed + k}: "
+                  f"{vm['status']}, steady-state mean error "
+                  f"{'n/a' if ss is None else f'{100.0 * ss:.2f} cm'} "
+                  f"(t >= {vm['ss_start_s']:g} s)")
+        else:  # the landing's error is by design and the floor's is none: the track phase's
+            track = vm["phases"].get("track")
+            err = "n/a" if track is None else f"{100.0 * track['mean_err_m']:.2f} cm"
+            print(f"{args.scenario} {args.controller}{who} seed={args.seed + k}: "
+                  f"{vm['status']}, mean error {err} (track phase)")
             ms = vm["mission"]
             print(f"mission {'done' if ms['done'] else 'FAILED: ' + str(ms['failed'])}; "
                   + ", ".join(f"{ph} {pm['duration_s']:.1f} s mean {100 * pm['mean_err_m']:.2f}"

@@ -360,6 +360,12 @@ class Commander:
 
     # -- helpers ----------------------------------------------------------------------------
     def _to_idle(self, t: float, reason: str) -> None:
+        if self.ref.pieces:  # the reference rests where it is, not below the floor (a landing's
+            here = self._state(t)  # descent would carry on through it)
+            p = here.p.copy()
+            if math.isfinite(self.floor_z):
+                p[2] = min(float(p[2]), self.floor_z)
+            self.ref.add(t, Segment(State.rest(p, here.yaw), State.rest(p, here.yaw), 1.0))
         self.airborne = False
         self._ramp = None
         self._touch_since = None
