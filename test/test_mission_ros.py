@@ -67,6 +67,34 @@ def _check(m: dict[str, Any], out: Path, track_bound: float | None) -> None:
     assert any("recorded request(s)" in n for n in report.notes)
 
 
+def _no_command_step_at_a_switch(bag_path: Path) -> None:
+    """At every phase switch and the new goal: no thrust step above 10 % of hover thrust
+    between consecutive commands, and no torque step beyond what the 45 Hz loop on mocap does
+    from tick to tick anyway (its airborne ticks' 99th percentile: 24 % of the torque limit in
+    the measured flight: a switch landing on such a tick measured 21 %, above the 20 % the
+    core's mission happened to keep at its switches, 18.9 %)."""
+    from msg_bridge.bag import open_bag
+    from msg_bridge.commands import request_from_msg
+    from msg_bridge.interfaces import REQUESTS, resolve
+    from quadnn_core.guards import TORQUE_MAX_DEFAULT
+    from quadnn_tools.flight_bag import read_flight
+
+    log, _ = read_flight(bag_path)
+    bag = open_bag(bag_path)
+    goals = [request_from_msg(bag.decode(m)) for m in bag.messages([resolve(REQUESTS.name)])]
+    switches = [int(i) + 1 for i in np.flatnonzero(np.diff(log.phase))]
+    switches += [int(np.searchsorted(log.t, r.t)) for r in goals if r.action == "goto"]
+    assert len(switches) >= 7
+    hover_T, limit = 0.247 * 9.81, np.array(TORQUE_MAX_DEFAULT)
+    steps = (np.abs(np.diff(log.tau, axis=0)) / limit).max(axis=1)
+    noise = float(np.percentile(steps[log.phase[1:] >= 2], 99))  # airborne ticks
+    assert noise < 0.3
+    for i in switches:
+        window = slice(max(i - 1, 0), i + 3)
+        assert np.abs(np.diff(log.T[window])).max() <= 0.10 * hover_T, log.t[i]
+        assert steps[max(i - 1, 0):i + 2].max() <= noise, log.t[i]
+
+
 def _clock_lag_rejections(bag_path: Path) -> int:
     from msg_bridge.bag import open_bag
     from msg_bridge.interfaces import STATUS, resolve
@@ -84,6 +112,7 @@ def test_the_mission_flies_from_the_floor_through_the_services_and_replays_exact
         tmp_path: Path) -> None:
     m, out = _fly(tmp_path, "lockstep")
     _check(m, out, 0.05)
+    _no_command_step_at_a_switch(out / "flight.mcap")
     assert _clock_lag_rejections(out / "flight.mcap") == 0  # lockstep: the clock waits
     assert (out / "flight.png").stat().st_size > 10_000
 
