@@ -18,6 +18,7 @@
     max_stamp_offset: 0.5                    # s
     trigger: timer
     pose_wait: 0.015                         # s
+    flight: fixed                            # or commanded: ~/arm, ~/takeoff, goals, ~/land
     failsafe:
       stale_timeout: 0.1                     # s
       disarm_timeout: 2.0                    # s
@@ -30,6 +31,25 @@
     limits:
       thrust_max: 0.48                       # N
       torque_max: [0.007806458864299483, 0.007806458864299483, 0.0016783199999999999] # N m
+    phases:                                  # flight phases (flight: commanded), NED
+      takeoff_height: 1.0                      # m
+      max_speed: 1.5                           # m/s
+      takeoff_speed: 0.5                       # m/s
+      max_acc: 2.0                             # m/s^2
+      land_speed: 0.2                          # m/s
+      land_approach_height: 0.25               # m
+      idle_thrust: 0.05
+      spool_time: 0.6                          # s
+      spooldown_time: 0.3                      # s
+      liftoff_height: 0.03                     # m
+      touchdown_height: 0.01                   # m
+      touchdown_speed: 0.1                     # m/s
+      touchdown_margin: 0.05                   # m
+      touchdown_time: 0.1                      # s
+      arm_max_speed: 0.1                       # m/s
+      track_duration: 0.0                      # s
+      fence_min: [-10.0, -10.0, -5.0]          # m
+      fence_max: [10.0, 10.0, 0.5]             # m
     topics:
       pose: /mocap/pose
       wrench: /cmd/wrench

@@ -21,7 +21,8 @@ from quadnn_core.controllers.nn_config import NNControllerConfig
 # Keys of the controller params block that are not gains (read by the node itself).
 NODE_KEYS = frozenset({"controller", "control_rate", "mocap_is_ned", "stale_timeout", "topics",
                        "reference", "estimator", "use_sim_time", "failsafe", "limits",
-                       "max_stamp_offset", "trigger", "pose_wait", "frame_id"})
+                       "max_stamp_offset", "trigger", "pose_wait", "frame_id", "flight",
+                       "phases"})
 # Sections of the params block that belong to other controllers than ``nn``.
 GNN_SECTION = "gnn"
 IA_SECTION = "ia"

@@ -747,6 +747,8 @@ USAGE = f"""usage: controller [-h] --ros-args [--params-file FILE] [-p NAME:=VAL
 The {NODE_NAME} node: {POSE.name} (PoseStamped, ENU) in, {WRENCH.name} (WrenchStamped, FLU) out
 at control_rate on the node clock. Topic names are relative: -r __ns:=/uav1 moves them under
 /uav1. A params file keyed '{params_key(NODE_NAME)}:' applies under any namespace.
+With -p flight:=commanded it waits on the floor for ~/arm, ~/takeoff, ~/start/<name>, goals
+on {GOAL.name}, trajectories on {TRAJECTORY.name}, ~/land and ~/disarm (Trigger services).
   -h, --help   show this help and exit (the node is not started)
 Example: controller --ros-args --params-file params/controller.yaml -p use_sim_time:=true"""
 
