@@ -15,6 +15,7 @@
     max_stamp_offset: 0.5                    # s
     trigger: timer
     pose_wait: 0.015                         # s
+    flight: fixed                            # or commanded: ~/arm, ~/takeoff, goals, ~/land
     failsafe:
       stale_timeout: 0.1                     # s
       disarm_timeout: 2.0                    # s
@@ -27,6 +28,25 @@
     limits:
       thrust_max: 5.452                      # N
       torque_max: [0.19275730855145284, 0.19275730855145284, 0.043616] # N m
+    phases:                                  # flight phases (flight: commanded), NED
+      takeoff_height: 1.0                      # m
+      max_speed: 1.5                           # m/s
+      takeoff_speed: 0.5                       # m/s
+      max_acc: 2.0                             # m/s^2
+      land_speed: 0.2                          # m/s
+      land_approach_height: 0.25               # m
+      idle_thrust: 0.05
+      spool_time: 0.6                          # s
+      spooldown_time: 0.3                      # s
+      liftoff_height: 0.03                     # m
+      touchdown_height: 0.01                   # m
+      touchdown_speed: 0.1                     # m/s
+      touchdown_margin: 0.05                   # m
+      touchdown_time: 0.1                      # s
+      arm_max_speed: 0.1                       # m/s
+      track_duration: 0.0                      # s
+      fence_min: [-10.0, -10.0, -5.0]          # m
+      fence_max: [10.0, 10.0, 0.5]             # m
     topics:
       pose: /mocap/pose
       wrench: /cmd/wrench
@@ -60,6 +80,15 @@
       max_rate: 35.0                         # rad/s
       max_quat_norm_error: 0.01
       velocity_filter: 1.0
+      kind: differences                  # differences (the paper) | kalman (quadnn_core/kalman.py)
+      latency: 0.0                       # s: kalman, capture = stamp - latency
+      position_noise: 0.0002             # m: kalman, the mocap's noise (std per axis)
+      attitude_noise: 0.1                # deg: kalman
+      stamp_jitter: 0.0                  # s: kalman, std of the stamps' error
+      accel_noise: 0.1                   # m/s^2/sqrt(Hz): kalman, unmodelled acceleration
+      disturbance_noise: 2.0             # m/s^3/sqrt(Hz): kalman, disturbance random walk
+      angular_accel_noise: 5.0           # rad/s^2/sqrt(Hz): kalman
+      angular_disturbance_noise: 50.0    # rad/s^3/sqrt(Hz): kalman
     model:
       mass: 0.247                            # kg
       inertia: [0.0007, 0.0007, 0.0013]      # kg m^2
@@ -200,6 +229,15 @@
         max_rate: 35.0                       # rad/s
         max_quat_norm_error: 0.01
         velocity_filter: 1.0
+        kind: differences                # differences (the paper) | kalman (quadnn_core/kalman.py)
+        latency: 0.0                     # s: kalman, capture = stamp - latency
+        position_noise: 0.0002           # m: kalman, the mocap's noise (std per axis)
+        attitude_noise: 0.1              # deg: kalman
+        stamp_jitter: 0.0                # s: kalman, std of the stamps' error
+        accel_noise: 0.1                 # m/s^2/sqrt(Hz): kalman, unmodelled acceleration
+        disturbance_noise: 2.0           # m/s^3/sqrt(Hz): kalman, disturbance random walk
+        angular_accel_noise: 5.0         # rad/s^2/sqrt(Hz): kalman
+        angular_disturbance_noise: 50.0  # rad/s^3/sqrt(Hz): kalman
       limits:
         thrust_max: 5.452                    # N
         torque_max: [0.19275730855145284, 0.19275730855145284, 0.043616] # N m

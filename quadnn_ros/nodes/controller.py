@@ -82,6 +82,18 @@ stream that does not come back still ends in HOLD and DISARMED. Before the first
 ``~/reset``) nothing is commanded. State, transitions (time, from, to, reason) and the time of
 the last one are in the status (``failsafe.*``) and each transition is logged.
 
+Commanded flight (``flight: commanded``; default ``fixed``: the reference flies from the first
+pose). The control stack runs its flight phases (:mod:`quadnn_core.control.phases`, limits at
+``phases.*``, live): services ``~/arm``, ``~/takeoff``, ``~/land``, ``~/disarm`` and one
+``~/start/<name>`` per trajectory type of ``reference.*`` (``std_srvs/Trigger``; ``success``
+false with the reason of a refusal), go-to goals on ``topics.goal`` (``PoseStamped``, ENU; a
+zero quaternion keeps the yaw) and trajectories on ``topics.trajectory``
+(``MultiDOFJointTrajectory``, :mod:`msg_bridge.commands`). Each request is applied at once at
+the node clock, on the newest poses, and recorded on ``topics.requests`` with its answer and
+the stamp of the newest pose taken; ``quadnn/tick`` counts the requests and names the phase,
+so ``quadnn replay --check`` re-applies them where the node did. With ``flight: fixed`` the
+services answer with the refusal.
+
 Output guards (:func:`quadnn_core.guards.guard_command`): every command, the law's or the
 failsafe's, is clamped to ``T in [0, limits.thrust_max]`` and ``|tau_i| <= limits.torque_max[i]``
 (saturations counted, ``saturation.*``). Anti-windup: the update a tick with a clamped law command
@@ -819,6 +831,8 @@ at control_rate on the node clock; -p output:=px4_rates|px4_thrust_torque flies 
 (px4_msgs, with the vehicle profile: docs/flying.md). Topic names are relative:
 -r __ns:=/uav1 moves them under /uav1. A params file keyed '{params_key(NODE_NAME)}:' applies
 under any namespace.
+With -p flight:=commanded it waits on the floor for ~/arm, ~/takeoff, ~/start/<name>, goals
+on {GOAL.name}, trajectories on {TRAJECTORY.name}, ~/land and ~/disarm (Trigger services).
   -h, --help   show this help and exit (the node is not started)
 Example: controller --ros-args --params-file params/controller.yaml -p use_sim_time:=true"""
 
