@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 
 from quadnn_core.airframe import Airframe, AirframeState
 from quadnn_core.config import ConfigError, param
-from quadnn_core.control.loop import ControlLoop
+from quadnn_core.control.loop import ControlLoop, TickOutput
 from quadnn_core.control.mission import MissionRunner, Step
 from quadnn_core.control.phases import Commander, Phase, PhaseParams
 from quadnn_core.control.settings import LoopParams
@@ -123,6 +123,7 @@ def simulate(
     mission: Sequence[Step] | None = None,
     phases: PhaseParams | None = None,
     progress: Callable[[float], None] | None = None,
+    link: Callable[[float, TickOutput | None, Command], Command] | None = None,
 ) -> SimLog:
     """Fly ``trajectory`` with ``controller`` on ``airframe`` for ``config.duration`` seconds.
 
@@ -144,6 +145,11 @@ def simulate(
         then the one a ``track`` step names by its ``name``. The run ends
         ``MISSION_TAIL`` s after the mission is done (or fails: ``meta["mission"]``).
     progress : called with the sim time (s) every :data:`PROGRESS_PERIOD` of it (a CLI's bar).
+    link : the path from the stack to the vehicle, called at each tick with ``(t, out,
+        command)``; it returns the command the vehicle holds from ``t`` on (default: the
+        stack's ``command`` itself). A flight-stack test double goes here: the tick's output
+        is sent over the stack's transport and the double's rate loop answers (its gains are
+        the airframe's ``board.rate_damping``).
 
     Returns
     -------
@@ -223,6 +229,8 @@ def simulate(
                 new = list(loop.transitions)[n_seen - loop.n_transitions:]
                 transitions += [(tr.t, tr.old.value, tr.new.value, tr.reason) for tr in new]
             cmd = idle if out is None else out.command
+            if link is not None:
+                cmd = link(t, out, cmd)
             session.set_command(cmd)
             ref = trajectory.sample(t) if out is None or out.reference is None else out.reference
             log.mode[row] = _MODE_CODE[Mode.NOMINAL if out is None else out.mode]
