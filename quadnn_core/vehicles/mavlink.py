@@ -45,7 +45,7 @@ def thrust_from_normalised(thrust: float, thrust_per_unit: float) -> float:
 
 def time_boot_ms(t: float, t0: float) -> int:
     """``time_boot_ms`` (uint32, wraps) of node time ``t`` s for a link started at ``t0`` s."""
-    return int(round((t - t0) * 1000.0)) % _MS_WRAP
+    return round((t - t0) * 1000.0) % _MS_WRAP
 
 
 def rates_field(omega_sp: FloatArray) -> tuple[float, float, float]:

@@ -8,6 +8,7 @@ runs the others.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 from quadnn_core.config import param
@@ -19,6 +20,7 @@ from quadnn_ros.outputs.base import (
     StackStatus,
     resolved,
 )
+from quadnn_ros.outputs.link_params import CrazyflieLinkParams, MavlinkParams
 
 
 def _wrench(ctx: OutputContext) -> Output:
@@ -39,11 +41,25 @@ def _px4_thrust_torque(ctx: OutputContext) -> Output:
     return Px4ThrustTorqueOutput(ctx)
 
 
+def _mavlink_rates(ctx: OutputContext) -> Output:
+    from quadnn_ros.outputs.mavlink import MavlinkRatesOutput
+
+    return MavlinkRatesOutput(ctx)
+
+
+def _crazyflie_rates(ctx: OutputContext) -> Output:
+    from quadnn_ros.outputs.crazyflie import CrazyflieRatesOutput
+
+    return CrazyflieRatesOutput(ctx)
+
+
 #: ``output`` parameter value -> factory. ``wrench`` is also the record every run publishes.
 OUTPUTS: dict[str, OutputFactory] = {
     "wrench": _wrench,
     "px4_rates": _px4_rates,
     "px4_thrust_torque": _px4_thrust_torque,
+    "mavlink_rates": _mavlink_rates,
+    "crazyflie_rates": _crazyflie_rates,
 }
 
 
@@ -53,11 +69,15 @@ class OutputParams:
 
     output: str = param("wrench", choices=tuple(OUTPUTS),
                         doc="command channel: wrench (WrenchStamped, SI), px4_rates, "
-                            "px4_thrust_torque (PX4 offboard over uXRCE-DDS); the wrench topic "
+                            "px4_thrust_torque (PX4 offboard over uXRCE-DDS), mavlink_rates "
+                            "(pymavlink, mavlink.*), crazyflie_rates (cflib, crazyflie.*); "
+                            "the wrench topic "
                             "is published with every output (the record)")
     vehicle_profile: str = param(
         "", doc="vehicle profile (params/vehicles/*.yaml) with the flight stack's constants; "
                 "'' = the --params-file that has a quadnn_vehicle block, if any")
+    mavlink: MavlinkParams = dataclasses.field(default_factory=MavlinkParams)
+    crazyflie: CrazyflieLinkParams = dataclasses.field(default_factory=CrazyflieLinkParams)
 
 
 def make_output(name: str, ctx: OutputContext) -> Output:

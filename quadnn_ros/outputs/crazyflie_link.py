@@ -157,7 +157,7 @@ class CrazyflieRatesLink:
         req = self._request
         if req is not None and req.reply is None:
             if self.bitfield is not None:
-                armed = bool(self.bitfield >> sv.BIT_IS_ARMED & 1)
+                armed = is_armed(self.bitfield)
                 if armed == req.arm:
                     req.reply = LinkReply(True, f"{'armed' if armed else 'disarmed'} "
                                                 f"(supervisor state 0x{self.bitfield:04X})")
@@ -187,7 +187,7 @@ class CrazyflieRatesLink:
             req = self._request
             if not success and req is not None and req.reply is None:
                 state = "" if self.bitfield is None else \
-                    f": {', '.join(_states(self.bitfield)) or 'no state bit set'}"
+                    f": {', '.join(state_names(self.bitfield)) or 'no state bit set'}"
                 self.last_refusal = f"arm request refused by the supervisor{state}"
                 req.reply = LinkReply(False, self.last_refusal)
             elif success:
@@ -215,8 +215,14 @@ class CrazyflieRatesLink:
         return self._request
 
 
-def _states(bitfield: int) -> list[str]:
+def state_names(bitfield: int) -> list[str]:
+    """cflib's names of the supervisor state bits set in ``bitfield``."""
     return [name for i, name in enumerate(sv.Supervisor.STATES) if bitfield >> i & 1]
 
 
-__all__ = ["CrazyflieRatesLink", "CrtpLink", "open_link"]
+def is_armed(bitfield: int) -> bool:
+    """The supervisor's ``BIT_IS_ARMED``."""
+    return bool(bitfield >> sv.BIT_IS_ARMED & 1)
+
+
+__all__ = ["CrazyflieRatesLink", "CrtpLink", "is_armed", "open_link", "state_names"]

@@ -88,6 +88,12 @@ class MavlinkAutopilotDouble:
         self._t_failsafe = math.nan
         self._peer = False
 
+    @property
+    def address(self) -> tuple[str, int]:
+        """The UDP address it listens on (``udpin:...:0`` takes a free port)."""
+        host, port = self.conn.port.getsockname()[:2]
+        return str(host), int(port)
+
     # -- receiving -----------------------------------------------------------------------------
 
     def serve(self, t: float, wait_setpoints: int = 0, timeout: float = 2.0) -> int:
