@@ -357,3 +357,76 @@ def test_pymavlink_parses_what_the_link_packs() -> None:
     # the double's parser is pymavlink's own; the message id and mask are MAVLink's
     assert mavutil.mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET == 82
     assert mavutil.mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE == 128
+
+
+# -- in the controller node --------------------------------------------------------------------
+
+def test_controller_node_streams_mavlink_from_its_ticks_and_arms_on_request(
+        tmp_path: Path) -> None:
+    # the node on the x500 profile with output mavlink_rates, on a stepped sim clock
+    from ros_inprocess import InProcessRig
+
+    gain, alloc = px4_rate_gain(X500)
+    double = MavlinkAutopilotDouble("udpin:127.0.0.1:0", gain, alloc.thrust_per_unit)
+    host, port = double.address
+    rig = InProcessRig(X500, extra_args=(
+        "-p", "output:=mavlink_rates", "-p", f"mavlink.url:=udpout:{host}:{port}",
+        "-p", f"vehicle_profile:={X500}"))
+    try:
+        def now() -> float:
+            return rig.sim_time_ns * 1e-9
+
+        rig.pose_enu = (1.0, -1.0, 0.5)
+        rig.publish_poses = True
+        rig.until(lambda: double.serve(now()) and double.setpoints >= 20, 3.0,
+                  "20 SET_ATTITUDE_TARGET at the autopilot double")
+        assert double.companion_heartbeats and double.rejected_setpoints == 0
+        # nothing armed or switched by itself
+        assert not double.armed and not double.offboard and not double.acks
+        fut = rig.node._output.request_arm()
+        reply = rig.until(lambda: (double.serve(now()), fut.done() and fut.result())[1], 3.0,
+                          "the arm request's answer")
+        assert reply.ok and "HEARTBEAT" in reply.message
+        assert double.armed and double.offboard
+        status = rig.status_where(**{"stack.armed": "true", "stack.offboard": "true"})
+        assert status["output"] == "mavlink_rates"
+        # the law stops with the node: no datagram after it
+        link = rig.node._output.mav_link
+        rig.node.destroy_node()
+        rig.node = None
+        sent, beats = link.setpoints_sent, link.heartbeats_sent
+        double.serve(now(), wait_setpoints=sent - double.setpoints)  # what was on its way
+        double.serve(now(), wait_setpoints=1, timeout=0.3)  # and nothing after
+        assert (double.setpoints, len(double.companion_heartbeats)) == (sent, beats)
+    finally:
+        rig.close()
+        double.close()
+
+
+def test_controller_node_streams_to_the_crazyflie_and_stops_the_motors_on_shutdown(
+        tmp_path: Path) -> None:
+    from ros_inprocess import InProcessRig
+
+    v = load_vehicle(CF21)
+    kp = [val for name, val in vehicle_cli.crazyflie_params(CF21) if name.endswith("_kp")]
+    double = CrazyflieFirmwareDouble("127.0.0.1", 0, kp, v.crazyflie)
+    host, port = double.address
+    rig = InProcessRig(CF21, extra_args=(
+        "-p", "output:=crazyflie_rates", "-p", f"crazyflie.uri:=udp://{host}:{port}",
+        "-p", f"vehicle_profile:={CF21}"))
+    try:
+        rig.pose_enu = (0.3, -0.3, 0.3)
+        rig.publish_poses = True
+        rig.until(lambda: double.serve(0.0) and double.setpoints >= 20, 3.0,
+                  "20 RPYT setpoints at the firmware double")
+        assert not double.armed and not double.stops  # nothing armed by itself
+        link = rig.node._output.cf_link
+        rig.node.destroy_node()
+        rig.node = None
+        sent = link.setpoints_sent
+        double.serve(1.0, wait_setpoints=sent - double.setpoints)
+        double.serve(1.0, wait_setpoints=1, timeout=0.3)
+        assert double.setpoints == sent and len(double.stops) == 1  # one STOP, then silence
+    finally:
+        rig.close()
+        double.close()
