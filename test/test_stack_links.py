@@ -17,14 +17,9 @@ import numpy as np
 import pytest
 from pymavlink import mavutil
 
-from quadnn_core.airframe import Airframe
 from quadnn_core.control.loop import TickOutput
-from quadnn_core.controllers.registry import make_controller
 from quadnn_core.failsafe import Mode
-from quadnn_core.faults import FaultSchedule
-from quadnn_core.sim import simulate
 from quadnn_core.sim.log import ExitStatus, SimLog
-from quadnn_core.trajectories import make_trajectory
 from quadnn_core.types import Command
 from quadnn_core.vehicles import Px4Allocation
 from quadnn_core.vehicles.px4 import rate_gains
@@ -35,10 +30,10 @@ from quadnn_ros.stack_doubles.crazyflie_firmware import (
     WATCHDOG_SHUTDOWN,
     CrazyflieFirmwareDouble,
 )
-from quadnn_ros.stack_doubles.loop import DoubleLoop, stack_airframe
+from quadnn_ros.stack_doubles.loop import DoubleLoop, fly_profile
 from quadnn_ros.stack_doubles.mavlink_autopilot import MavlinkAutopilotDouble
 from quadnn_tools import vehicle_cli
-from quadnn_tools.params_files import load_vehicle, profile_scenario, resolve_run
+from quadnn_tools.params_files import load_vehicle
 
 VEHICLES = Path(__file__).resolve().parents[1] / "params" / "vehicles"
 X500, CF21 = VEHICLES / "x500.yaml", VEHICLES / "crazyflie21.yaml"
@@ -102,17 +97,7 @@ def crazyflie() -> Iterator[Any]:
 
 def fly(profile: Path, link: DoubleLoop | None = None, gain: np.ndarray | None = None,
         faults: tuple[str, ...] = (), duration: float = DURATION) -> SimLog:
-    """The profile's flight (seed 0); with ``link``, through the double, whose rate gain the
-    sim's flight board runs."""
-    sc = profile_scenario(profile)
-    run = resolve_run(sc, controller_file=profile, sim_file=profile,
-                      sim_overrides={"duration": duration})
-    air = run.airframe if gain is None else stack_airframe(run.airframe, gain)
-    spec = dict(sc.trajectory)
-    traj = make_trajectory(str(spec.pop("type")), spec)
-    ctrl = make_controller("nn", run.controller_params, source=run.controller_source)
-    return simulate(Airframe(air), ctrl, traj, run.sim, np.random.default_rng(0),
-                    faults=FaultSchedule.parse(list(faults)), link=link)
+    return fly_profile(profile, link=link, gain=gain, faults=faults, duration=duration)
 
 
 def mean_error(log: SimLog) -> float:

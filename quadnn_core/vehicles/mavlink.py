@@ -1,4 +1,4 @@
-"""SI <-> MAVLink ``SET_ATTITUDE_TARGET`` in body-rate mode (docs/vehicles.md section 5).
+"""SI <-> MAVLink ``SET_ATTITUDE_TARGET`` in body-rate mode (docs/flying.md, MAVLink).
 
 ``type_mask = ATTITUDE_IGNORE`` (128): the autopilot reads ``body_roll_rate``,
 ``body_pitch_rate``, ``body_yaw_rate`` (rad/s, body FRD: quadnn's own body frame, no sign

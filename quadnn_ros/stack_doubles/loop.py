@@ -10,13 +10,20 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Protocol
 
 import numpy as np
 
-from quadnn_core.airframe import AirframeParams
+from quadnn_core.airframe import Airframe, AirframeParams
 from quadnn_core.control.loop import TickOutput
+from quadnn_core.controllers.registry import make_controller
+from quadnn_core.faults import FaultSchedule
+from quadnn_core.sim import simulate
+from quadnn_core.sim.log import SimLog
+from quadnn_core.trajectories import make_trajectory
 from quadnn_core.types import Command
+from quadnn_tools.params_files import profile_scenario, resolve_run
 
 
 class StackDouble(Protocol):
@@ -60,4 +67,21 @@ class DoubleLoop:
         return self.double.command(t)
 
 
-__all__ = ["DoubleLoop", "StackDouble", "stack_airframe"]
+def fly_profile(profile: Path, *, link: DoubleLoop | None = None,
+                gain: Sequence[float] | None = None, faults: Sequence[str] = (),
+                duration: float = 20.0, seed: int = 0) -> SimLog:
+    """The profile's own flight (its reference, controller and airframe, as ``quadnn sim
+    --profile`` flies it) for ``duration`` s; with ``link`` through a double whose rate gain
+    ``gain`` the simulated board runs."""
+    sc = profile_scenario(profile)
+    run = resolve_run(sc, controller_file=profile, sim_file=profile,
+                      sim_overrides={"duration": float(duration)})
+    air = run.airframe if gain is None else stack_airframe(run.airframe, gain)
+    spec = dict(sc.trajectory)
+    traj = make_trajectory(str(spec.pop("type")), spec)
+    ctrl = make_controller("nn", run.controller_params, source=run.controller_source)
+    return simulate(Airframe(air), ctrl, traj, run.sim, np.random.default_rng(seed),
+                    faults=FaultSchedule.parse(list(faults)), link=link)
+
+
+__all__ = ["DoubleLoop", "StackDouble", "fly_profile", "stack_airframe"]
