@@ -32,6 +32,7 @@ from quadnn_core.sim import ExitStatus, SimLog, simulate
 from quadnn_core.sim.log import write_csv
 from quadnn_core.trajectories import make_trajectory
 from quadnn_tools.bag_cli import add_bag_parsers
+from quadnn_tools.calibrate import add_calibrate_parser
 from quadnn_tools.params_files import (
     RunConfig,
     Scenario,
@@ -327,6 +328,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_sweep_parser(sub)
     add_bag_parsers(sub)
     add_vehicle_parser(sub)
+    add_calibrate_parser(sub)
     return p
 
 

@@ -147,9 +147,10 @@ def simulate(
     progress : called with the sim time (s) every :data:`PROGRESS_PERIOD` of it (a CLI's bar).
     link : the path from the stack to the vehicle, called at each tick with ``(t, out,
         command)``; it returns the command the vehicle holds from ``t`` on (default: the
-        stack's ``command`` itself). A flight-stack test double goes here: the tick's output
-        is sent over the stack's transport and the double's rate loop answers (its gains are
-        the airframe's ``board.rate_damping``).
+        stack's ``command`` itself). The log keeps the stack's command (as a bag keeps
+        ``/cmd/wrench``); ``T_applied`` is what the rotors gave. A flight-stack test double
+        goes here: the tick's output is sent over the stack's transport and the double's rate
+        loop answers (its gains are the airframe's ``board.rate_damping``).
 
     Returns
     -------
@@ -228,10 +229,8 @@ def simulate(
             if loop.n_transitions > n_seen:
                 new = list(loop.transitions)[n_seen - loop.n_transitions:]
                 transitions += [(tr.t, tr.old.value, tr.new.value, tr.reason) for tr in new]
-            cmd = idle if out is None else out.command
-            if link is not None:
-                cmd = link(t, out, cmd)
-            session.set_command(cmd)
+            cmd = idle if out is None else out.command  # logged: the law's SI command
+            session.set_command(cmd if link is None else link(t, out, cmd))
             ref = trajectory.sample(t) if out is None or out.reference is None else out.reference
             log.mode[row] = _MODE_CODE[Mode.NOMINAL if out is None else out.mode]
             if out is not None and out.phase is not None:

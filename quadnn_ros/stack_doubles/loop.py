@@ -9,9 +9,9 @@ rate gains (:func:`stack_airframe`): the board model subtracts ``K Omega`` at th
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -69,11 +69,15 @@ class DoubleLoop:
 
 def fly_profile(profile: Path, *, link: DoubleLoop | None = None,
                 gain: Sequence[float] | None = None, faults: Sequence[str] = (),
-                duration: float = 20.0, seed: int = 0) -> SimLog:
+                duration: float = 20.0, seed: int = 0,
+                reference: Mapping[str, Any] | None = None) -> SimLog:
     """The profile's own flight (its reference, controller and airframe, as ``quadnn sim
     --profile`` flies it) for ``duration`` s; with ``link`` through a double whose rate gain
-    ``gain`` the simulated board runs."""
+    ``gain`` the simulated board runs; ``reference`` (a trajectory spec with ``type``)
+    replaces the profile's."""
     sc = profile_scenario(profile)
+    if reference is not None:
+        sc = dataclasses.replace(sc, trajectory=dict(reference))
     run = resolve_run(sc, controller_file=profile, sim_file=profile,
                       sim_overrides={"duration": float(duration)})
     air = run.airframe if gain is None else stack_airframe(run.airframe, gain)
