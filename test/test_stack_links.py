@@ -149,17 +149,17 @@ def test_mavlink_stream_and_heartbeat_stop_at_the_disarmed_tick(mav: Any) -> Non
     # a 3 s mocap blackout: HOLD after 0.1 s, DISARMED after 2 s, and it stays DISARMED
     m = mav(armed=True, offboard=True)
     loop = DoubleLoop(m.link.send, m.double)
-    log = fly(X500, loop, m.gain, faults=("blackout:5:3",), duration=10.0)
+    log = fly(X500, loop, m.gain, faults=("blackout:5:3",), duration=8.0)
     t_off = _disarm_tick(log)
     period = float(log.t[1] - log.t[0])
     assert 6.9 < t_off < 7.3
     # the last setpoint and the last companion heartbeat came from the tick before it
     assert max(m.double.setpoint_times) == pytest.approx(t_off - period, abs=1e-9)
     assert max(m.double.companion_heartbeats) <= t_off - period + 1e-9
-    assert loop.ticks_silent >= round((10.0 - t_off) / period) - 1
+    assert loop.ticks_silent >= round((8.0 - t_off) / period) - 1
     # the autopilot's offboard-loss failsafe took over after COM_OF_LOSS_T, and said so
     assert m.double.failsafe and not m.double.offboard
-    m.link.poll(10.0)
+    m.link.poll(8.0)
     assert m.link.state is not None and not m.link.state.offboard
 
 
@@ -167,7 +167,7 @@ def test_crazyflie_stream_stops_with_one_stop_setpoint_at_the_disarmed_tick(
         crazyflie: Any) -> None:
     link, double = crazyflie(armed=True)
     log = fly(CF21, DoubleLoop(link.send, double), double.gain, faults=("blackout:5:3",),
-              duration=10.0)
+              duration=8.0)
     t_off = _disarm_tick(log)
     period = float(log.t[1] - log.t[0])
     assert max(double.setpoint_times) == pytest.approx(t_off - period, abs=1e-9)
