@@ -23,7 +23,13 @@ from typing import Any
 import numpy as np
 import yaml
 
-from msg_bridge.interfaces import CONTROLLER_NODE, VEHICLE_BLOCK, fully_qualified, key_matches
+from msg_bridge.interfaces import (
+    CONTROLLER_NODE,
+    VEHICLE_BLOCK,
+    WRENCH,
+    fully_qualified,
+    key_matches,
+)
 from quadnn_core.config import ConfigError, from_mapping
 from quadnn_core.controllers.nn_config import VehicleModel
 from quadnn_core.sim.log import SimLog
@@ -168,7 +174,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 
 def add_calibrate_parser(sub: Any) -> None:
     c = sub.add_parser("calibrate", help="thrust per command unit from a flight's hovers")
-    c.add_argument("bag", help="the flight (MCAP or rosbag2) with /cmd/wrench and a state")
+    c.add_argument("bag", help=f"the flight (MCAP or rosbag2) with {WRENCH.name} and a state")
     c.add_argument("--profile", required=True, help="the profile it flew "
                                                     "(params/vehicles/NAME.yaml)")
     c.add_argument("--out", help="write the corrected profile here")
