@@ -415,3 +415,40 @@ def test_controller_node_streams_to_the_crazyflie_and_stops_the_motors_on_shutdo
     finally:
         rig.close()
         double.close()
+
+
+# -- conversions and bad input -----------------------------------------------------------------
+
+def test_each_autopilots_offboard_mode_is_recognised_in_its_heartbeat() -> None:
+    from quadnn_core.vehicles import mavlink as mv
+
+    px4 = mv.offboard_custom_mode("px4")
+    assert px4 == 6 << 16 and mv.in_offboard("px4", px4)
+    assert not mv.in_offboard("px4", 3 << 16)  # POSCTL
+    assert mv.set_mode_params("px4") == (1.0, 6.0, 0.0)
+    assert mv.in_offboard("ardupilot", 20) and not mv.in_offboard("ardupilot", 4)
+    assert mv.set_mode_params("ardupilot") == (1.0, 20.0, 0.0)
+    with pytest.raises(ValueError, match="autopilot"):
+        mv.offboard_custom_mode("betaflight")
+
+
+def test_mavlink_thrust_is_clipped_to_its_range_and_bad_thrust_is_named() -> None:
+    from quadnn_core.vehicles import mavlink as mv
+
+    assert mv.normalised_thrust(13.0, 26.0) == (0.5, False)
+    assert mv.normalised_thrust(30.0, 26.0) == (1.0, True)
+    assert mv.normalised_thrust(-1.0, 26.0) == (0.0, True)
+    with pytest.raises(ValueError, match="thrust: expected a finite value"):
+        mv.normalised_thrust(math.nan, 26.0)
+    assert mv.time_boot_ms(12.3456, 2.0) == 10346
+    assert mv.time_boot_ms(2.0 + 2**32 / 1000.0 + 0.005, 2.0) == 5  # uint32 wraps
+
+
+def test_mavlink_output_refuses_a_profile_of_another_stack(tmp_path: Path) -> None:
+    from ros_inprocess import InProcessRig
+
+    from quadnn_core.config import ConfigError
+
+    with pytest.raises(ConfigError, match="needs a px4 profile"):
+        InProcessRig(CF21, extra_args=("-p", "output:=mavlink_rates",
+                                       "-p", f"vehicle_profile:={CF21}"))
