@@ -14,6 +14,7 @@ reported with its ``MAV_RESULT`` name and the autopilot's last ``STATUSTEXT``.
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -36,7 +37,10 @@ STATE_ACTIVE = 4
 
 def connection(url: str, source_system: int, source_component: int) -> Any:
     """A pymavlink connection (``udpout:HOST:PORT`` to an autopilot, ``udpin:...`` to listen)
-    speaking :data:`DIALECT`; a bad URL raises ``ValueError`` naming it."""
+    speaking :data:`DIALECT` in MAVLink 2 (PX4 and ArduPilot take both; pymavlink picks the
+    wire version from ``MAVLINK20`` when it loads a dialect); a bad URL raises ``ValueError``
+    naming it."""
+    os.environ.setdefault("MAVLINK20", "1")
     if not url.startswith(("udpin:", "udpout:", "udp:", "tcp:", "serial:", "/dev/")):
         raise ValueError(f"mavlink url {url!r}: expected udpin:HOST:PORT, udpout:HOST:PORT, "
                          "tcp:HOST:PORT or a serial device")
