@@ -17,12 +17,9 @@ from pathlib import Path
 import numpy as np
 
 from quadnn_core.vehicles import Px4Allocation
-from quadnn_core.vehicles.px4 import rate_gains
 from quadnn_ros.outputs.crazyflie_link import CrazyflieRatesLink
 from quadnn_ros.outputs.mavlink_link import MavlinkRatesLink
-from quadnn_ros.stack_doubles.crazyflie_firmware import CrazyflieFirmwareDouble
-from quadnn_ros.stack_doubles.loop import DoubleLoop, fly_profile
-from quadnn_ros.stack_doubles.mavlink_autopilot import MavlinkAutopilotDouble
+from quadnn_ros.stack_doubles.loop import DoubleLoop, crazyflie_double, fly_profile, mavlink_double
 from quadnn_tools import vehicle_cli
 from quadnn_tools.params_files import load_vehicle
 
@@ -36,10 +33,8 @@ def mean_error(log: object) -> float:
 def mavlink(duration: float, seed: int) -> tuple[float, int]:
     profile = VEHICLES / "x500.yaml"
     alloc = Px4Allocation.from_params(load_vehicle(profile).px4)
-    kp = rate_gains(vehicle_cli.board_damping(profile), alloc)
-    gain = np.array([k * p for k, p in kp.values()]) / alloc.scale[0:3]
-    double = MavlinkAutopilotDouble("udpin:127.0.0.1:0", gain, alloc.thrust_per_unit,
-                                    armed=True, offboard=True)
+    double = mavlink_double(profile, "udpin:127.0.0.1:0", armed=True, offboard=True)
+    gain = double.gain
     host, port = double.address
     link = MavlinkRatesLink(f"udpout:{host}:{port}", vehicle_cli.board_damping(profile),
                             alloc.thrust_per_unit)
@@ -55,8 +50,7 @@ def mavlink(duration: float, seed: int) -> tuple[float, int]:
 def crazyflie(duration: float, seed: int) -> tuple[float, int]:
     profile = VEHICLES / "crazyflie21.yaml"
     v = load_vehicle(profile)
-    kp = [x for name, x in vehicle_cli.crazyflie_params(profile) if name.endswith("_kp")]
-    double = CrazyflieFirmwareDouble("127.0.0.1", 0, kp, v.crazyflie, armed=True)
+    double = crazyflie_double(profile, "127.0.0.1", 0, armed=True)
     host, port = double.address
     link = CrazyflieRatesLink(f"udp://{host}:{port}", vehicle_cli.board_damping(profile),
                               v.crazyflie)

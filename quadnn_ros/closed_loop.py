@@ -30,6 +30,7 @@ import math
 import os
 import random
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -351,6 +352,13 @@ def flight_metrics(log: SimLog, run: RunConfig, sim_summary: dict[str, Any], *,
     return m
 
 
+def free_udp_port() -> int:
+    """A UDP port on loopback that nothing holds now (the OS picks it)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
 def run_closed_loop(scenario: str, out_dir: Path | str, *, duration: float | None = None,
                     seed: int = 0, controller: str = "nn", ss_start: float | None = None,
                     timeout: float | None = None, domain: int | None = None,
@@ -395,6 +403,15 @@ def run_closed_loop(scenario: str, out_dir: Path | str, *, duration: float | Non
         if output.startswith("px4_"):
             sim_extra = {"input": "px4", "px4": {"profile": str(Path(profile).resolve())},
                          **sim_extra}
+        elif output in ("mavlink_rates", "crazyflie_rates"):
+            # the UDP test double listens on a free loopback port, the output sends there
+            port = free_udp_port()
+            kind = output.removesuffix("_rates")
+            sim_extra = {"input": kind, "udp_double": {"profile": str(Path(profile).resolve()),
+                                                       "port": port}, **sim_extra}
+            link = ({"mavlink": {"url": f"udpout:127.0.0.1:{port}"}} if kind == "mavlink"
+                    else {"crazyflie": {"uri": f"udp://127.0.0.1:{port}"}})
+            controller_extra = {**link, **controller_extra}
     files = LoopFiles(Path(out_dir))
     fleet = [(name, LoopFiles(files.out / name) if name else files)
              for name in vehicle_names(vehicles)]
@@ -482,8 +499,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--profile", type=Path, default=None,
                    help="fly a vehicle profile (params/vehicles/*.yaml) instead of --scenario")
     p.add_argument("--output", default="wrench",
-                   help="the controller's output (wrench, px4_rates, px4_thrust_torque; a PX4 "
-                        "output flies against the sim's PX4 test double and needs --profile)")
+                   help="the controller's output (wrench, px4_rates, px4_thrust_torque, "
+                        "mavlink_rates, crazyflie_rates; a stack output flies against the "
+                        "sim's test double of that stack and needs --profile)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="a controller parameter (dotted key, YAML value), e.g. "
                         "control_rate=100.0; repeatable")

@@ -12,8 +12,7 @@ import pytest
 from quadnn_core.config import ConfigError
 from quadnn_core.sim.log import ExitStatus
 from quadnn_ros.outputs.crazyflie_link import CrazyflieRatesLink
-from quadnn_ros.stack_doubles.crazyflie_firmware import CrazyflieFirmwareDouble
-from quadnn_ros.stack_doubles.loop import DoubleLoop, fly_profile
+from quadnn_ros.stack_doubles.loop import DoubleLoop, crazyflie_double, fly_profile
 from quadnn_tools import vehicle_cli
 from quadnn_tools.calibrate import thrust_per_unit
 from quadnn_tools.cli import main
@@ -31,8 +30,7 @@ def test_a_thrust_constant_15_percent_off_is_recovered_within_3_percent(
     v = load_vehicle(CF21)
     true = dataclasses.replace(v.crazyflie,
                                motor_thrust_max=0.85 * v.crazyflie.motor_thrust_max)
-    kp = [x for name, x in vehicle_cli.crazyflie_params(CF21) if name.endswith("_kp")]
-    double = CrazyflieFirmwareDouble("127.0.0.1", 0, kp, true, armed=True)
+    double = crazyflie_double(CF21, "127.0.0.1", 0, params=true, armed=True)
     host, port = double.address
     link = CrazyflieRatesLink(f"udp://{host}:{port}", vehicle_cli.board_damping(CF21),
                               v.crazyflie)

@@ -30,7 +30,12 @@ from quadnn_ros.stack_doubles.crazyflie_firmware import (
     WATCHDOG_SHUTDOWN,
     CrazyflieFirmwareDouble,
 )
-from quadnn_ros.stack_doubles.loop import DoubleLoop, fly_profile
+from quadnn_ros.stack_doubles.loop import (
+    DoubleLoop,
+    crazyflie_double,
+    fly_profile,
+    mavlink_double,
+)
 from quadnn_ros.stack_doubles.mavlink_autopilot import MavlinkAutopilotDouble
 from quadnn_tools import vehicle_cli
 from quadnn_tools.params_files import load_vehicle
@@ -60,8 +65,8 @@ def mav() -> Iterator[Any]:
 
     def make(**double_args: Any) -> Mav:
         gain, alloc = px4_rate_gain(X500)
-        double = MavlinkAutopilotDouble("udpin:127.0.0.1:0", gain, alloc.thrust_per_unit,
-                                        **double_args)
+        double = mavlink_double(X500, "udpin:127.0.0.1:0", **double_args)
+        np.testing.assert_allclose(double.gain, gain, rtol=1e-12)
         host, port = double.address
         link = MavlinkRatesLink(f"udpout:{host}:{port}", vehicle_cli.board_damping(X500),
                                 alloc.thrust_per_unit, heartbeat_period=0.5, arm_timeout=1.0)
@@ -80,8 +85,7 @@ def crazyflie() -> Iterator[Any]:
 
     def make(**double_args: Any) -> tuple[CrazyflieRatesLink, CrazyflieFirmwareDouble]:
         v = load_vehicle(CF21)
-        kp = [val for name, val in vehicle_cli.crazyflie_params(CF21) if name.endswith("_kp")]
-        double = CrazyflieFirmwareDouble("127.0.0.1", 0, kp, v.crazyflie, **double_args)
+        double = crazyflie_double(CF21, "127.0.0.1", 0, **double_args)
         host, port = double.address
         # cflib's driver thread answers in wall time: a request waits long in sim time
         link = CrazyflieRatesLink(f"udp://{host}:{port}", vehicle_cli.board_damping(CF21),
@@ -351,8 +355,7 @@ def test_controller_node_streams_mavlink_from_its_ticks_and_arms_on_request(
     # the node on the x500 profile with output mavlink_rates, on a stepped sim clock
     from ros_inprocess import InProcessRig
 
-    gain, alloc = px4_rate_gain(X500)
-    double = MavlinkAutopilotDouble("udpin:127.0.0.1:0", gain, alloc.thrust_per_unit)
+    double = mavlink_double(X500, "udpin:127.0.0.1:0")
     host, port = double.address
     rig = InProcessRig(X500, extra_args=(
         "-p", "output:=mavlink_rates", "-p", f"mavlink.url:=udpout:{host}:{port}",
@@ -392,9 +395,7 @@ def test_controller_node_streams_to_the_crazyflie_and_stops_the_motors_on_shutdo
         tmp_path: Path) -> None:
     from ros_inprocess import InProcessRig
 
-    v = load_vehicle(CF21)
-    kp = [val for name, val in vehicle_cli.crazyflie_params(CF21) if name.endswith("_kp")]
-    double = CrazyflieFirmwareDouble("127.0.0.1", 0, kp, v.crazyflie)
+    double = crazyflie_double(CF21, "127.0.0.1", 0)
     host, port = double.address
     rig = InProcessRig(CF21, extra_args=(
         "-p", "output:=crazyflie_rates", "-p", f"crazyflie.uri:=udp://{host}:{port}",

@@ -197,6 +197,18 @@ class StallParams:
 
 
 @dataclass(frozen=True)
+class UdpDoubleParams:
+    """The MAVLink / Crazyflie test double's parameters (``udp_double.*`` of the sim node)."""
+
+    profile: str = param("", doc="vehicle profile (stack px4 for mavlink, crazyflie for "
+                                 "crazyflie) whose law gives the rate-loop gains")
+    host: str = param("127.0.0.1", doc="address the double listens on")
+    port: int = param(14540, lo=1, hi=65535,
+                      doc="UDP port the double listens on (the controller's mavlink.url / "
+                          "crazyflie.uri points here)")
+
+
+@dataclass(frozen=True)
 class SimNodeConfig:
     """Node-level parameters of ``quadnn_sim`` (the physics are ``airframe.*`` and ``sim.*``)."""
 
@@ -233,10 +245,13 @@ class SimNodeConfig:
     faults: tuple[str, ...] = param(
         ("",), doc="faults as quadnn sim --fault KIND:ARGS, e.g. blackout:10:2 ('' = none)")
     summary_path: str = param("", doc="write a JSON run summary here at exit ('' = none)")
-    input: str = param("wrench", choices=("wrench", "px4"),
+    input: str = param("wrench", choices=("wrench", "px4", "mavlink", "crazyflie"),
                        doc="wrench: the controller's WrenchStamped (SI); px4: the PX4 test "
-                           "double takes px4_msgs offboard setpoints (px4.*; one vehicle)")
+                           "double takes px4_msgs offboard setpoints (px4.*; one vehicle); "
+                           "mavlink / crazyflie: the MAVLink autopilot / Crazyflie firmware "
+                           "test double on UDP (udp_double.*; one vehicle, lockstep)")
     px4: Px4DoubleParams = dataclasses.field(default_factory=Px4DoubleParams)
+    udp_double: UdpDoubleParams = dataclasses.field(default_factory=UdpDoubleParams)
     topics: SimTopics = dataclasses.field(default_factory=SimTopics)
     startup: StartupParams = dataclasses.field(default_factory=StartupParams)
     stall: StallParams = dataclasses.field(default_factory=StallParams)
@@ -309,7 +324,8 @@ class Vehicle:
     """One simulated vehicle: its session and its topics (``name/...``, or the node's own)."""
 
     def __init__(self, node: Any, setup: VehicleSetup, topics: SimTopics, seed: int,
-                 px4: Px4DoubleParams | None = None) -> None:
+                 px4: Px4DoubleParams | None = None,
+                 udp: tuple[str, UdpDoubleParams] | None = None) -> None:
         self.setup = setup
         self.name = setup.name
         sim = setup.sim
@@ -342,6 +358,15 @@ class Vehicle:
             if not self.px4.double.armed:  # on the floor, motors off
                 self.session.set_command(Command(0.0, np.zeros(3)))
             self.session.set_board(self.px4.double.board())
+        #: the MAVLink / Crazyflie test double (input mavlink / crazyflie), else None
+        self.udp: UdpInput | None = None
+        if udp is not None:
+            self.udp = UdpInput(self, udp[0], udp[1])
+            if not self.udp.double.armed:
+                self.session.set_command(Command(0.0, np.zeros(3)))
+            self.session.set_board(dataclasses.replace(
+                setup.airframe.board, enabled=True,
+                rate_damping=tuple(float(k) for k in self.udp.double.gain)))
         self.sub_ref = node.create_subscription(PoseStamped, rel(topics.reference),
                                                 self._on_reference, profile(REFERENCE))
         #: realtime: the sim time now (by the wall clock, at most the next event), else None
@@ -362,7 +387,8 @@ class Vehicle:
         return f"vehicle {self.name}" if self.name else "the vehicle"
 
     def _on_command(self, msg: Any) -> None:
-        self.take_command(*wrench_from_msg(msg))
+        if self.udp is None:  # with a UDP double, cmd/wrench is the controller's record only
+            self.take_command(*wrench_from_msg(msg))
 
     def take_command(self, stamp: float, cmd: Command) -> None:
         """A command stamped ``stamp`` (s): the newest for lockstep, applied now in realtime."""
@@ -426,7 +452,43 @@ class Vehicle:
                 "saturated_ticks": self.saturated_ticks,
                 "saturation_time_s": self.saturated_ticks * ctrl_period,
                 "max_error_m": self.max_error if self.reference is not None else None,
-                **({"px4": self.px4.summary()} if self.px4 is not None else {})}
+                **({"px4": self.px4.summary()} if self.px4 is not None else {}),
+                **({"udp_double": self.udp.summary()} if self.udp is not None else {})}
+
+
+class UdpInput:
+    """The sim node's side of a UDP test double (MAVLink autopilot or Crazyflie firmware):
+    polled in the lockstep wait; a setpoint taken while the node waits for tick ``t`` answers
+    it (the controller sends one per tick, after that tick's ``/clock``)."""
+
+    def __init__(self, vehicle: Vehicle, kind: str, params: UdpDoubleParams) -> None:
+        from quadnn_ros.stack_doubles.loop import crazyflie_double, mavlink_double
+
+        profile_path = Path(params.profile)
+        if not params.profile or not profile_path.is_file():
+            raise ConfigError(SIM_NODE, "udp_double.profile",
+                              f"{params.profile!r}: input {kind} needs the vehicle profile")
+        self.vehicle, self.kind = vehicle, kind
+        # handed over in flight at t = 0, as after the arming handshake
+        self.double: Any = (
+            mavlink_double(profile_path, f"udpin:{params.host}:{params.port}", armed=True,
+                           offboard=True) if kind == "mavlink"
+            else crazyflie_double(profile_path, params.host, params.port, armed=True))
+        self.stream_lost = False
+        self.setpoints = 0
+
+    def poll(self, t: float) -> None:
+        """Take what arrived; a new setpoint becomes the command answering ``t``."""
+        if self.double.serve(t):
+            self.setpoints += 1
+            self.stream_lost = False
+            self.vehicle.take_command(t, self.double.command(t))
+
+    def summary(self) -> dict[str, Any]:
+        d = self.double
+        return {"kind": self.kind, "setpoints": d.setpoints,
+                "failsafe": bool(getattr(d, "failsafe", False)),
+                "stops": len(getattr(d, "stops", []))}
 
 
 class Px4Link:
@@ -593,7 +655,11 @@ class SimNode:
             raise ConfigError(src, "input", "'px4': the PX4 test double flies one vehicle "
                                             "(PX4's topics are not namespaced here)")
         px4 = cfg.px4 if cfg.input == "px4" else None
-        self.vehicles = [Vehicle(n, v, cfg.topics, cfg.seed + k, px4)
+        udp = (cfg.input, cfg.udp_double) if cfg.input in ("mavlink", "crazyflie") else None
+        if udp is not None and (len(vehicles) > 1 or cfg.mode != "lockstep"):
+            raise ConfigError(src, "input", f"'{cfg.input}': the UDP test double flies one "
+                                            "vehicle in lockstep")
+        self.vehicles = [Vehicle(n, v, cfg.topics, cfg.seed + k, px4, udp)
                          for k, v in enumerate(vehicles)]
         self.realtime = cfg.mode == "realtime"
         self._event_t = 0.0  # realtime: the sim time of the next event
@@ -778,6 +844,8 @@ class SimNode:
         for v in self.vehicles:
             if v.px4 is not None:
                 v.px4.update(t)
+            if v.udp is not None:
+                v.udp.poll(t)
         if not self.realtime and k >= 1:
             for v, cmd in self._wait_commands(t):
                 v.apply(cmd)
@@ -806,10 +874,14 @@ class SimNode:
         def missing() -> list[Vehicle]:
             return [v for v in self.vehicles
                     if (v.latest is None or v.latest[0] < t - STAMP_TOL)
-                    and not (v.px4 is not None and v.px4.stream_lost)]
+                    and not (v.px4 is not None and v.px4.stream_lost)
+                    and not (v.udp is not None and v.udp.stream_lost)]
 
         t0 = time.monotonic()
         resend = t0 + cfg.clock_republish
+        udp = [v for v in self.vehicles if v.udp is not None]
+        for v in udp:
+            v.udp.poll(t)  # type: ignore[union-attr]
         while waiting := missing():
             first = all(v.commands_used == 0 for v in waiting)
             deadline = t0 + (cfg.startup.first_command_timeout if first
@@ -823,7 +895,13 @@ class SimNode:
                     self.node.get_logger().warning(
                         f"no PX4 setpoint for t = {t:.6f} s within {cfg.command_timeout} s: "
                         "going on without (the offboard watchdog decides)")
-                late = [v for v in late if v.px4 is None]
+                for v in [v for v in late if v.udp is not None]:
+                    v.udp.stream_lost = True  # type: ignore[union-attr]
+                    self.node.get_logger().warning(
+                        f"no {v.udp.kind} setpoint for t = {t:.6f} s within "  # type: ignore
+                        f"{cfg.command_timeout} s: going on without (the double's watchdog "
+                        "decides)")
+                late = [v for v in late if v.px4 is None and v.udp is None]
                 if late:
                     v = late[0]
                     last = "none" if v.latest is None else f"{v.latest[0]:.6f} s"
@@ -844,13 +922,19 @@ class SimNode:
                 self._publish_clock(t)
                 self.clock_republishes += 1
                 resend = now + cfg.clock_republish
-            self.executor.spin_once(timeout_sec=max(0.0, min(resend, deadline) - now))
+            wait = max(0.0, min(resend, deadline) - now)
+            # a UDP double is no waitable of the executor: poll it every 2 ms
+            self.executor.spin_once(timeout_sec=min(wait, 0.002) if udp else wait)
+            for v in udp:
+                v.udp.poll(t)  # type: ignore[union-attr]
         self.waits.append(time.monotonic() - t0)
         out = []
         for v in self.vehicles:
             if v.latest is not None and v.latest[0] >= t - STAMP_TOL:
                 v.commands_used += 1
                 out.append((v, v.latest[1]))
+            elif v.udp is not None and v.udp.stream_lost:  # the double's watchdog's command
+                out.append((v, v.udp.double.command(t)))
         return out
 
     def run_lockstep(self) -> None:

@@ -88,4 +88,34 @@ def fly_profile(profile: Path, *, link: DoubleLoop | None = None,
                     faults=FaultSchedule.parse(list(faults)), link=link)
 
 
-__all__ = ["DoubleLoop", "StackDouble", "fly_profile", "stack_airframe"]
+def mavlink_double(profile: Path, url: str, **kwargs: Any) -> Any:
+    """The MAVLink autopilot double of a px4 profile on ``url`` (``udpin:HOST:PORT``): its rate
+    gain is what PX4 applies with the ``MC_*RATE_K``/``_P`` that ``quadnn vehicle px4-params``
+    writes (``K P / scale``), its thrust per unit the profile's allocation."""
+    from quadnn_core.vehicles import Px4Allocation
+    from quadnn_core.vehicles.px4 import rate_gains
+    from quadnn_ros.stack_doubles.mavlink_autopilot import MavlinkAutopilotDouble
+    from quadnn_tools.params_files import load_vehicle
+    from quadnn_tools.vehicle_cli import board_damping
+
+    alloc = Px4Allocation.from_params(load_vehicle(profile).px4)
+    kp = rate_gains(board_damping(profile), alloc)
+    gain = np.array([k * p for k, p in kp.values()]) / alloc.scale[0:3]
+    return MavlinkAutopilotDouble(url, gain, alloc.thrust_per_unit, **kwargs)
+
+
+def crazyflie_double(profile: Path, host: str, port: int, **kwargs: Any) -> Any:
+    """The Crazyflie firmware double of a crazyflie profile on ``host:port``, with the rate
+    PID gains ``quadnn vehicle crazyflie-params`` writes (``params``: the firmware's constants,
+    default the profile's)."""
+    from quadnn_ros.stack_doubles.crazyflie_firmware import CrazyflieFirmwareDouble
+    from quadnn_tools.params_files import load_vehicle
+    from quadnn_tools.vehicle_cli import crazyflie_params
+
+    params = kwargs.pop("params", None) or load_vehicle(profile).crazyflie
+    kp = [x for name, x in crazyflie_params(profile) if name.endswith("_kp")]
+    return CrazyflieFirmwareDouble(host, port, kp, params, **kwargs)
+
+
+__all__ = ["DoubleLoop", "StackDouble", "crazyflie_double", "fly_profile", "mavlink_double",
+           "stack_airframe"]

@@ -86,6 +86,7 @@ class MavlinkAutopilotDouble:
         self.acks: list[tuple[int, int]] = []
         self._next_heartbeat = 0.0
         self._t_failsafe = math.nan
+        self._t_first: float | None = None
         self._peer = False
 
     @property
@@ -164,7 +165,11 @@ class MavlinkAutopilotDouble:
         return sp is not None and t - sp.t <= self.setpoint_timeout
 
     def _watchdog(self, t: float) -> None:
-        if self.offboard and not self._stream_fresh(t):
+        if self._t_first is None:  # handed over in offboard: the stream counts from here
+            self._t_first = t
+        sp = self.setpoint
+        last = sp.t if sp is not None else self._t_first
+        if self.offboard and t - last > self.setpoint_timeout:
             self.offboard, self.failsafe = False, True
             self._t_failsafe = t
             self._text("Failsafe: offboard setpoints lost")
