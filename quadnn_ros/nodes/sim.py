@@ -1046,6 +1046,8 @@ class SimNode:
             out["vehicles"] = per
         elif self.vehicles[0].px4 is not None:
             out["px4"] = per[""]["px4"]
+        elif self.vehicles[0].udp is not None:
+            out["udp_double"] = per[""]["udp_double"]
         return out
 
 
