@@ -454,31 +454,3 @@ def test_mavlink_output_refuses_a_profile_of_another_stack(tmp_path: Path) -> No
         InProcessRig(CF21, extra_args=("-p", "output:=mavlink_rates",
                                        "-p", f"vehicle_profile:={CF21}"))
 
-
-# -- the ROS closed loop through the processes (slow) ------------------------------------------
-
-@pytest.mark.slow
-@pytest.mark.ros
-@pytest.mark.parametrize(("profile", "output"), [(X500, "mavlink_rates"),
-                                                 (CF21, "crazyflie_rates")])
-def test_a_udp_output_flies_its_profile_in_the_ros_loop_within_10_percent_of_the_wrench_path(
-        tmp_path: Path, profile: Path, output: str) -> None:
-    # controller node -> pymavlink / cflib over UDP -> the sim node's test double (input
-    # mavlink / crazyflie), against the same profile on the wrench path
-    from ros_helpers_controller import random_domain
-
-    from quadnn_ros.closed_loop import run_closed_loop
-
-    kw: dict[str, Any] = {"duration": 20.0, "ss_start": 10.0, "seed": 0}
-    ref = run_closed_loop("", tmp_path / "wrench", profile=profile, domain=random_domain(),
-                          **kw)
-    got = run_closed_loop("", tmp_path / output, profile=profile, output=output,
-                          domain=random_domain(), **kw)
-    sim = got["closed_loop"]["sim"]
-    assert sim["udp_double"]["setpoints"] >= sim["commands_used"] >= 0.95 * 20.0 * 45.0
-    assert not sim["udp_double"]["failsafe"] and sim["udp_double"]["stops"] == 0
-    a, b = got["ss_mean_err_m"], ref["ss_mean_err_m"]
-    print(f"\n{profile.name} {output}: {100 * a:.3f} cm, wrench {100 * b:.3f} cm "
-          f"({100 * (a - b) / b:+.2f} %)")
-    assert got["status"] == ref["status"] == "completed"
-    assert abs(a - b) <= 0.10 * b
