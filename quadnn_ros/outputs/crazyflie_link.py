@@ -20,8 +20,7 @@ from __future__ import annotations
 
 import math
 import struct
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable
 from typing import Any
 
 import cflib.crtp
@@ -29,12 +28,13 @@ import numpy as np
 from cflib.crazyflie import supervisor as sv
 from cflib.crazyflie.commander import Commander
 from cflib.crtp.crtpstack import CRTPPacket, CRTPPort
+from numpy.typing import ArrayLike
 
 from quadnn_core.control.loop import TickOutput
 from quadnn_core.failsafe import Mode
 from quadnn_core.vehicles import CrazyflieParams, body_rate_setpoint
 from quadnn_core.vehicles import crazyflie as cf
-from quadnn_ros.outputs.mavlink_link import LinkReply
+from quadnn_ros.outputs.link_types import LinkReply, LinkRequest
 
 #: Response bit of a supervisor command's answer.
 RESPONSE = 0x80
@@ -77,13 +77,6 @@ class CrtpLink:
         self.driver.close()
 
 
-@dataclass
-class _Request:
-    arm: bool
-    deadline: float
-    reply: LinkReply | None = None
-
-
 class CrazyflieRatesLink:
     """Rate setpoints and 16-bit thrust to one Crazyflie.
 
@@ -95,7 +88,7 @@ class CrazyflieRatesLink:
     params : the firmware's constants (thrust per unit, cap).
     """
 
-    def __init__(self, uri: str, gain: Sequence[float], params: CrazyflieParams, *,
+    def __init__(self, uri: str, gain: ArrayLike, params: CrazyflieParams, *,
                  arm_timeout: float = 3.0) -> None:
         self.gain = np.asarray(gain, dtype=np.float64)
         if self.gain.shape != (3,) or not np.all(self.gain > 0.0):
@@ -112,7 +105,7 @@ class CrazyflieRatesLink:
         self.bitfield: int | None = None
         self.bitfield_t: float | None = None
         self.last_refusal = ""
-        self._request: _Request | None = None
+        self._request: LinkRequest | None = None
         self._t = -math.inf
 
     def send(self, out: TickOutput) -> bool:
@@ -194,15 +187,15 @@ class CrazyflieRatesLink:
                 self.bitfield = (self.bitfield or 0) & ~(1 << sv.BIT_IS_ARMED) | \
                     int(is_armed) << sv.BIT_IS_ARMED
 
-    def request_arm(self, t: float) -> _Request:
+    def request_arm(self, t: float) -> LinkRequest:
         """Arm via the supervisor (and one zero-thrust setpoint: the commander's thrust lock
         opens on it); confirmed by the state bitfield."""
         return self._arm(t, True)
 
-    def request_disarm(self, t: float) -> _Request:
+    def request_disarm(self, t: float) -> LinkRequest:
         return self._arm(t, False)
 
-    def _arm(self, t: float, arm: bool) -> _Request:
+    def _arm(self, t: float, arm: bool) -> LinkRequest:
         self.bitfield = None
         pk = CRTPPacket()
         pk.set_header(CRTPPort.SUPERVISOR, sv.SUPERVISOR_CH_COMMAND)
@@ -210,7 +203,7 @@ class CrazyflieRatesLink:
         self.link.send_packet(pk)
         if arm:
             self.commander.send_setpoint(0.0, 0.0, 0.0, 0)
-        self._request = _Request(arm, t + self.arm_timeout)
+        self._request = LinkRequest(arm, t + self.arm_timeout)
         self._query_state()
         return self._request
 

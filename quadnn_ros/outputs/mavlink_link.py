@@ -15,17 +15,18 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 from pymavlink import mavutil
 
 from quadnn_core.control.loop import TickOutput
 from quadnn_core.failsafe import Mode
 from quadnn_core.vehicles import body_rate_setpoint
 from quadnn_core.vehicles import mavlink as mv
+from quadnn_ros.outputs.link_types import LinkReply, LinkRequest
 
 #: The MAVLink dialect both ends speak (SET_ATTITUDE_TARGET, COMMAND_LONG are in common).
 DIALECT = "common"
@@ -46,23 +47,6 @@ def connection(url: str, source_system: int, source_component: int) -> Any:
                          "tcp:HOST:PORT or a serial device")
     return mavutil.mavlink_connection(url, source_system=source_system,
                                       source_component=source_component, dialect=DIALECT)
-
-
-@dataclass(frozen=True)
-class LinkReply:
-    """The autopilot's answer to a request: ``ok`` and a one-line reason."""
-
-    ok: bool
-    message: str
-
-
-@dataclass
-class _Request:
-    """An arm/disarm request waiting for the autopilot's HEARTBEAT (or its refusal)."""
-
-    arm: bool
-    deadline: float
-    reply: LinkReply | None = None
 
 
 @dataclass(frozen=True)
@@ -90,7 +74,7 @@ class MavlinkRatesLink:
     arm_timeout : s of node time an arm/disarm request waits for its confirmation.
     """
 
-    def __init__(self, url: str, gain: Sequence[float], thrust_per_unit: float, *,
+    def __init__(self, url: str, gain: ArrayLike, thrust_per_unit: float, *,
                  autopilot: str = "px4", target_system: int = 1, target_component: int = 1,
                  source_system: int = 255, heartbeat_period: float = 0.5,
                  arm_timeout: float = 3.0) -> None:
@@ -114,7 +98,7 @@ class MavlinkRatesLink:
         self.state: AutopilotState | None = None
         self.last_statustext = ""
         self.last_refusal = ""
-        self._request: _Request | None = None
+        self._request: LinkRequest | None = None
         self.setpoints_sent = 0
         self.heartbeats_sent = 0
         self.thrust_clipped = 0
@@ -209,7 +193,7 @@ class MavlinkRatesLink:
 
     # -- arming on request ---------------------------------------------------------------------
 
-    def request_arm(self, t: float) -> _Request:
+    def request_arm(self, t: float) -> LinkRequest:
         """Ask for the offboard mode and arming (COMMAND_LONG x2); the returned request's
         ``reply`` is set by :meth:`poll` (HEARTBEAT armed + offboard, a refusal, or the
         timeout)."""
@@ -220,16 +204,16 @@ class MavlinkRatesLink:
         self.conn.mav.command_long_send(*self.target, m.MAV_CMD_COMPONENT_ARM_DISARM, 0,
                                         1, 0, 0, 0, 0, 0, 0)
         self.last_statustext = ""
-        self._request = _Request(True, t + self.arm_timeout)
+        self._request = LinkRequest(True, t + self.arm_timeout)
         return self._request
 
-    def request_disarm(self, t: float) -> _Request:
+    def request_disarm(self, t: float) -> LinkRequest:
         m = mavutil.mavlink
         self.conn.mav.command_long_send(*self.target, m.MAV_CMD_COMPONENT_ARM_DISARM, 0,
                                         0, 0, 0, 0, 0, 0, 0)
         self.last_statustext = ""
-        self._request = _Request(False, t + self.arm_timeout)
+        self._request = LinkRequest(False, t + self.arm_timeout)
         return self._request
 
 
-__all__ = ["AutopilotState", "LinkReply", "MavlinkRatesLink", "connection"]
+__all__ = ["AutopilotState", "MavlinkRatesLink", "connection"]

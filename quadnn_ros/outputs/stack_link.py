@@ -15,6 +15,7 @@ from rclpy.task import Future
 
 from quadnn_core.control.loop import TickOutput
 from quadnn_ros.outputs.base import ArmReply, OutputContext, StackStatus, resolved
+from quadnn_ros.outputs.link_types import LinkRequest
 
 #: Node-clock period of the poll timer, s.
 POLL_PERIOD = 0.05
@@ -31,8 +32,8 @@ class Link(Protocol):
     def stop(self, reason: str) -> None: ...
     def close(self) -> None: ...
     def poll(self, t: float) -> None: ...
-    def request_arm(self, t: float) -> Any: ...
-    def request_disarm(self, t: float) -> Any: ...
+    def request_arm(self, t: float) -> LinkRequest: ...
+    def request_disarm(self, t: float) -> LinkRequest: ...
 
 
 class LinkOutput:
@@ -44,7 +45,7 @@ class LinkOutput:
         self.node = ctx.node
         self.link = link
         self.what = what  # e.g. "SET_ATTITUDE_TARGET to udpout:127.0.0.1:14540"
-        self._pending: list[tuple[Any, Future]] = []
+        self._pending: list[tuple[LinkRequest, Future]] = []
         self._streaming = False
         self._timer = ctx.node.create_timer(POLL_PERIOD, self._poll)
 

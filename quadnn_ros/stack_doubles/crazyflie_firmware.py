@@ -24,13 +24,13 @@ import select
 import socket
 import struct
 import time
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from cflib.crazyflie import supervisor as sv
 from cflib.crazyflie.commander import TYPE_STOP
 from cflib.crtp.crtpstack import CRTPPacket, CRTPPort
+from numpy.typing import ArrayLike
 
 from quadnn_core.types import Command
 from quadnn_core.vehicles import CrazyflieParams
@@ -61,7 +61,7 @@ class CrazyflieFirmwareDouble:
     params : the firmware's constants.
     """
 
-    def __init__(self, host: str, port: int, kp: Sequence[float], params: CrazyflieParams, *,
+    def __init__(self, host: str, port: int, kp: ArrayLike, params: CrazyflieParams, *,
                  armed: bool = False, refuse_arm: bool = False) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind((host, port))

@@ -22,11 +22,11 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 from pymavlink import mavutil
 
 from quadnn_core.types import Command
@@ -64,7 +64,7 @@ class MavlinkAutopilotDouble:
     refuse_arm : '' to accept arming, else the pre-flight failure it reports.
     """
 
-    def __init__(self, url: str, gain: Sequence[float], thrust_per_unit: float, *,
+    def __init__(self, url: str, gain: ArrayLike, thrust_per_unit: float, *,
                  setpoint_timeout: float = 0.5, heartbeat_period: float = 1.0,
                  armed: bool = False, offboard: bool = False, refuse_arm: str = "",
                  system: int = 1, component: int = 1, failsafe_decay: float = 0.5) -> None:
