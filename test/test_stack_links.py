@@ -454,3 +454,19 @@ def test_mavlink_output_refuses_a_profile_of_another_stack(tmp_path: Path) -> No
         InProcessRig(CF21, extra_args=("-p", "output:=mavlink_rates",
                                        "-p", f"vehicle_profile:={CF21}"))
 
+
+
+def test_a_recorded_output_configuration_does_not_stop_a_replay() -> None:
+    # every output parameter the node records with a flight is one replay may ignore
+    from quadnn_core.config import specs
+    from quadnn_core.control.settings import (
+        OUTPUT_PARAMETERS,
+        OUTPUT_PREFIXES,
+        settings_from_values,
+    )
+    from quadnn_ros.outputs import OutputParams
+
+    names = [s.key for s in specs(OutputParams)]
+    assert {"output", "vehicle_profile", "mavlink.url", "crazyflie.uri"} <= set(names)
+    assert all(n in OUTPUT_PARAMETERS or n.startswith(OUTPUT_PREFIXES) for n in names)
+    settings_from_values({n: s.default for n, s in ((s.key, s) for s in specs(OutputParams))})

@@ -40,6 +40,10 @@ T = TypeVar("T")
 
 #: Parameters every rclpy node has (not the controller's own).
 ROS_OWN_PARAMETERS = frozenset({"use_sim_time", "start_type_description_service"})
+#: The node's command-channel parameters (quadnn_ros.outputs.OutputParams): recorded with a
+#: flight, but they do not change what the law computes, so a replay ignores them.
+OUTPUT_PARAMETERS = frozenset({"output", "vehicle_profile"})
+OUTPUT_PREFIXES = ("mavlink.", "crazyflie.")
 
 NODE_NAME = "quadnn_controller"
 #: The sim's world and body frames (REP-103 ENU / FLU); msg_bridge re-exports them.
@@ -287,7 +291,8 @@ def settings_from_values(values: Mapping[str, Any], *, source: str = NODE_NAME) 
     """
     table = all_specs()
     unknown = sorted(n for n in values if n not in table and n not in ROS_OWN_PARAMETERS
-                     and not n.startswith("qos_overrides."))
+                     and n not in OUTPUT_PARAMETERS
+                     and not n.startswith(("qos_overrides.", *OUTPUT_PREFIXES)))
     if unknown:
         raise ConfigError(source, unknown[0], f"unknown parameter (not declared by {NODE_NAME})")
 
