@@ -20,11 +20,12 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from fnmatch import fnmatchcase
 
 from quadnn_core.config import param
 from quadnn_core.control.settings import BODY_FRAME, NODE_NAME, WORLD_FRAME
+from quadnn_core.vehicles.mavlink import AUTOPILOTS
 
 # -- node names --------------------------------------------------------------------------------
 
@@ -275,7 +276,32 @@ class TopicNames:
 
 #: The controller's command channels (``output``); quadnn_ros.outputs maps each to its factory
 #: (docs/flying.md).
-OUTPUT_NAMES = ("wrench", "px4_rates", "px4_thrust_torque")
+OUTPUT_NAMES = ("wrench", "px4_rates", "px4_thrust_torque", "mavlink_rates", "crazyflie_rates")
+
+
+@dataclass(frozen=True)
+class MavlinkParams:
+    """``mavlink.*`` of the controller node (read-only)."""
+
+    url: str = param("udpout:127.0.0.1:14540",
+                     doc="pymavlink connection to the autopilot: udpout:HOST:PORT (PX4 "
+                         "SITL's offboard port 14540), tcp:HOST:PORT or a serial device")
+    autopilot: str = param("px4", choices=AUTOPILOTS,
+                           doc="px4 (OFFBOARD) or ardupilot (GUIDED_NOGPS)")
+    target_system: int = param(1, lo=1, hi=255, doc="the autopilot's MAVLink system id")
+    target_component: int = param(1, lo=0, hi=255, doc="the autopilot's component id")
+    heartbeat_period: float = param(0.5, unit="s", lo=0.0, lo_open=True,
+                                    doc="node time between two companion HEARTBEATs "
+                                        "(sent from the tick)")
+
+
+@dataclass(frozen=True)
+class CrazyflieLinkParams:
+    """``crazyflie.*`` of the controller node (read-only)."""
+
+    uri: str = param("radio://0/80/2M/E7E7E7E7E7",
+                     doc="cflib link URI: radio://0/CHANNEL/RATE/ADDRESS on a vehicle, "
+                         "udp://HOST:PORT for the SITL or the test double")
 
 
 @dataclass(frozen=True)
@@ -285,11 +311,14 @@ class OutputParams:
 
     output: str = param("wrench", choices=OUTPUT_NAMES,
                         doc="command channel: wrench (WrenchStamped, SI), px4_rates, "
-                            "px4_thrust_torque (PX4 offboard over uXRCE-DDS); the wrench topic "
-                            "is published with every output (the record)")
+                            "px4_thrust_torque (PX4 offboard over uXRCE-DDS), mavlink_rates "
+                            "(pymavlink, mavlink.*), crazyflie_rates (cflib, crazyflie.*); "
+                            "the wrench topic is published with every output (the record)")
     vehicle_profile: str = param(
         "", doc="vehicle profile (params/vehicles/*.yaml) with the flight stack's constants; "
                 "'' = the --params-file that has a quadnn_vehicle block, if any")
+    mavlink: MavlinkParams = field(default_factory=MavlinkParams)
+    crazyflie: CrazyflieLinkParams = field(default_factory=CrazyflieLinkParams)
 
 
 # -- PX4 over uXRCE-DDS (px4_msgs, PX4 release 1.16) -------------------------------------------
@@ -394,6 +423,8 @@ __all__ = [
     "VOLATILE",
     "WORLD",
     "WRENCH",
+    "CrazyflieLinkParams",
+    "MavlinkParams",
     "OutputParams",
     "QoS",
     "Topic",

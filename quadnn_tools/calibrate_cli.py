@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import json
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -99,6 +100,13 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
                              min_height=args.min_height)
     cal = calibrate_bag(Path(args.bag), profile, topics_of(args), criteria)
     print(report(cal, profile))
+    if args.json:
+        Path(args.json).write_text(json.dumps({
+            "scale": cal.scale, "spread": cal.spread, "hover_s": cal.hover_time,
+            "mass_kg": cal.mass, "mass_equivalent_kg": cal.mass_equivalent,
+            "mass_absorbed_kg": cal.mass_equivalent - cal.mass,
+            "windows": [[w.t0, w.t1, w.thrust_cmd, w.thrust_true] for w in cal.windows]},
+            indent=2))
     if args.out:
         doc = read_yaml(profile)
         if not isinstance(doc, Mapping):
@@ -120,6 +128,8 @@ def add_calibrate_parser(sub: Any) -> None:
                    help="params/vehicles/NAME.yaml the flight was flown with")
     c.add_argument("--out", type=Path, default=None,
                    help="write the corrected profile here")
+    c.add_argument("--json", type=Path, default=None,
+                   help="also write the result here (scale, windows, masses)")
     c.add_argument("--max-speed", type=float, default=HoverCriteria.max_speed,
                    metavar="M_S", help="hover: largest speed, m/s")
     c.add_argument("--min-duration", type=float, default=HoverCriteria.min_duration,

@@ -37,12 +37,26 @@ def _px4_thrust_torque(ctx: OutputContext) -> Output:
     return Px4ThrustTorqueOutput(ctx)
 
 
+def _mavlink_rates(ctx: OutputContext) -> Output:
+    from quadnn_ros.outputs.mavlink import MavlinkRatesOutput
+
+    return MavlinkRatesOutput(ctx)
+
+
+def _crazyflie_rates(ctx: OutputContext) -> Output:
+    from quadnn_ros.outputs.crazyflie import CrazyflieRatesOutput
+
+    return CrazyflieRatesOutput(ctx)
+
+
 #: ``output`` parameter value (:data:`msg_bridge.interfaces.OUTPUT_NAMES`) -> factory.
 #: ``wrench`` is also the record every run publishes.
 OUTPUTS: dict[str, OutputFactory] = {
     "wrench": _wrench,
     "px4_rates": _px4_rates,
     "px4_thrust_torque": _px4_thrust_torque,
+    "mavlink_rates": _mavlink_rates,
+    "crazyflie_rates": _crazyflie_rates,
 }
 
 
