@@ -83,6 +83,22 @@ def test_arming_needs_a_fresh_estimate_and_a_vehicle_at_rest() -> None:
     assert cm.arm(0.0, _vehicle([0.0, 0.0, 0.0]), True).ok and cm.phase is Phase.ARMED
 
 
+def test_the_at_rest_test_sees_through_the_noise_of_a_single_difference() -> None:
+    # a vehicle at rest whose finite-difference velocity is mocap noise (0.05 m/s rms, with a
+    # 0.12 m/s sample at the arming tick) arms; one moving at 0.3 m/s does not
+    rng = np.random.default_rng(3)
+    cm = Commander(PhaseParams(), HOVER_T)
+    for k in range(100):
+        cm.update(k / 45, _vehicle([0.0, 0.0, 0.0], rng.normal(0.0, 0.028, 3).tolist()))
+    cm.update(100 / 45, _vehicle([0.0, 0.0, 0.0], [0.12, 0.0, 0.0]))
+    assert cm.arm(100 / 45, _vehicle([0.0, 0.0, 0.0], [0.12, 0.0, 0.0]), True).ok
+    moving = Commander(PhaseParams(), HOVER_T)
+    for k in range(100):
+        moving.update(k / 45, _vehicle([0.3 * k / 45, 0.0, 0.0], [0.3, 0.0, 0.0]))
+    reply = moving.arm(100 / 45, _vehicle([0.3, 0.0, 0.0], [0.3, 0.0, 0.0]), True)
+    assert not reply.ok and "0.300 m/s" in reply.message
+
+
 def test_a_goal_outside_the_fence_is_refused_with_the_reason_and_the_vehicle_holds() -> None:
     cm = Commander(PhaseParams(fence_max=(2.0, 2.0, 0.5)), HOVER_T)
     cm.arm(0.0, _vehicle([0.0, 0.0, 0.0]), True)

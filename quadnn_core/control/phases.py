@@ -67,6 +67,10 @@ class Phase(enum.Enum):
 AIRBORNE_PHASES = (Phase.TAKEOFF, Phase.HOVER, Phase.TRACK, Phase.LAND)
 
 
+#: s, time constant of the at-rest test's low-pass of the estimated velocity (arm)
+REST_TIME_CONSTANT = 0.2
+
+
 @dataclass(frozen=True)
 class PhaseParams:
     """Take-off, landing and planning limits (NED, SI)."""
@@ -155,6 +159,21 @@ class Commander:
     _ramp: tuple[float, float, float] | None = None  # (t0, duration, from -> to: +1 / -1)
     _touch_since: float | None = None
     _last: ReferenceSample | None = None
+    #: the at-rest test's low-passed velocity (NED, m/s) and the time it refers to (s)
+    _v_rest: FloatArray | None = None
+    _t_rest: float = math.nan
+
+    def _rest_filter(self, t: float, v: FloatArray) -> None:
+        """Low-pass the estimated velocity for the at-rest test of :meth:`arm`: a single
+        finite difference of mocap noise reaches 0.1 m/s now and then on a vehicle at rest
+        (0.2 mm at 100 Hz: 0.05 m/s rms in norm)."""
+        v = np.asarray(v, dtype=np.float64)
+        if self._v_rest is None or not math.isfinite(float(self._v_rest.sum())):
+            self._v_rest, self._t_rest = v.copy(), t
+            return
+        a = min(1.0, max(0.0, t - self._t_rest) / REST_TIME_CONSTANT)
+        self._v_rest = self._v_rest + a * (v - self._v_rest)
+        self._t_rest = t
 
     # -- requests -------------------------------------------------------------------------
     def arm(self, t: float, state: VehicleState | None, estimate_ok: bool) -> Reply:
@@ -163,7 +182,8 @@ class Commander:
         if state is None or not estimate_ok:
             return Reply(False, "arm refused: no valid pose estimate (mocap fresh and a "
                                 "velocity estimate are required)")
-        speed = float(np.linalg.norm(state.v))
+        v = state.v if self._v_rest is None else self._v_rest
+        speed = float(np.linalg.norm(v))
         if not speed < self.params.arm_max_speed:
             return Reply(False, f"arm refused: the vehicle moves at {speed:.3f} m/s (at rest "
                                 f"below arm_max_speed = {self.params.arm_max_speed:g} m/s)")
@@ -277,6 +297,8 @@ class Commander:
     def update(self, t: float, state: VehicleState | None) -> None:
         """Automatic transitions at tick time ``t`` from the estimate ``state``."""
         p = self.params
+        if state is not None and self.phase is Phase.IDLE:
+            self._rest_filter(t, state.v)
         if state is not None and math.isfinite(self.floor_z):
             height = self.floor_z - float(state.p[2])
             # lift-off, also when it comes only after the take-off segment (a heavy vehicle)
