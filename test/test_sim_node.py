@@ -519,6 +519,33 @@ def test_recorder_refuses_bad_parameters_with_one_line_naming_them(
     assert not bag.exists()
 
 
+@pytest.mark.parametrize(
+    ("text", "ns"),
+    [
+        ("{}\n", "/"),  # an empty file
+        (f"{ifc.SIM_NODE}:\n  ros__parameters:\n    output: x.mcap\n", "/"),  # another node's
+        (f"/uav2/{ifc.RECORDER_NODE}:\n  ros__parameters:\n    compression: lz4\n",
+         "/uav1"),  # this node under another namespace
+    ],
+)
+def test_recorder_refuses_a_params_file_that_sets_nothing_for_it(
+        tmp_path: Path, text: str, ns: str) -> None:
+    bag = tmp_path / "never.mcap"
+    params = tmp_path / "p.yaml"
+    params.write_text(text)
+    cmd = node_cmd("recorder", "-r", f"__ns:={ns}", "--params-file", str(params),
+                   "-p", f"output:={bag}")
+    r = subprocess.run(cmd, env=ros_env(random_domain()), capture_output=True, text=True,
+                       timeout=30)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    fqn = ifc.fully_qualified(ifc.RECORDER_NODE, ns)
+    assert str(params) in lines[0] and f"sets no parameter of node {fqn}" in lines[0]
+    assert ifc.params_key(ifc.RECORDER_NODE) in lines[0]
+    assert not bag.exists()
+
+
 def test_schema_text_is_rosbag2s_msg_concatenation() -> None:
     from msg_bridge.encoding import full_definition, msg_text
 

@@ -8,7 +8,8 @@ receive time on the node clock (ns), ``publish_time`` the message's ``header.sta
 receive time for types without a header). Subscriptions are raw: nothing is deserialised.
 
 Parameters (:class:`RecorderConfig`, all read-only; a wrong type, an out-of-range value or an
-unknown name stops the node with one line and exit code 2): ``output`` (path), ``topics`` (string
+unknown name, or a ``--params-file`` that sets nothing for this node, stops it with one line
+and exit code 2): ``output`` (path), ``topics`` (string
 array), ``wait_for_publishers`` (topics to have matched before the others are subscribed),
 ``flush_period`` (wall s: a message is in a closed chunk on disk at most that long after it was
 taken, so a SIGKILL loses at most that much), ``chunk_size`` (bytes), ``compression``
@@ -85,7 +86,12 @@ from msg_bridge.interfaces import (
 from quadnn_core.config import ConfigError, param, specs
 from quadnn_core.control.settings import plain
 from quadnn_ros.qos import profile
-from quadnn_ros.ros_params import declare_config, read_config, unknown_overrides
+from quadnn_ros.ros_params import (
+    check_params_files,
+    declare_config,
+    read_config,
+    unknown_overrides,
+)
 
 NODE_NAME = RECORDER_NODE
 #: Messages one callback takes from its subscription's queue at most (the other topics and the
@@ -417,7 +423,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     stop = _Stop()
     # rclpy's own handlers would shut the context down at once and lose the queued backlog.
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    except Exception as exc:  # rcl's command-line / params-file parser
+        print(f"{NODE_NAME}: cannot start: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 2
     signal.signal(signal.SIGINT, stop)
     signal.signal(signal.SIGTERM, stop)
     node = rclpy.create_node(NODE_NAME)
@@ -425,8 +435,9 @@ def main(argv: list[str] | None = None) -> int:
     executor = SingleThreadedExecutor()
     try:
         try:
+            check_params_files(args, node.get_fully_qualified_name())
             rec = Recorder(node)
-        except ConfigError as exc:  # it names the node already
+        except ConfigError as exc:  # it names the node (or the params file) already
             print(f"error: {exc}", file=sys.stderr)
             return 2
         except (ValueError, OSError) as exc:
