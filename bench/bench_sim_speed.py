@@ -17,15 +17,11 @@ counts is the flight's own instructions (imports cancel); printed with the ratio
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import statistics
-import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+from tree_compare import ROOT, callgrind_count, old_worktree, run_snippet
 
 SNIPPET = r"""
 import json, sys, time
@@ -45,27 +41,17 @@ print(json.dumps({"wall_s": wall, "cpu_s": cpu, "rows": len(log.t), "ss_mean_err
 """
 
 
+def _argv(args: argparse.Namespace, duration: float) -> list[str]:
+    return [args.scenario, args.controller, str(args.seed), str(duration)]
+
+
 def run_once(tree: Path, args: argparse.Namespace) -> dict[str, float]:
-    env = {**os.environ, "PYTHONPATH": str(tree)}
-    out = subprocess.run([sys.executable, "-c", SNIPPET, str(tree), args.scenario,
-                          args.controller, str(args.seed), str(args.duration)],
-                         cwd=tree, env=env, capture_output=True, text=True, check=True)
-    result: dict[str, float] = json.loads(out.stdout.strip().splitlines()[-1])
-    return result
+    return run_snippet(tree, SNIPPET, _argv(args, args.duration))
 
 
 def instructions(tree: Path, args: argparse.Namespace, duration: float) -> int:
     """Instructions callgrind counts for one flight of ``duration`` s in ``tree``."""
-    env = {**os.environ, "PYTHONPATH": str(tree), "OPENBLAS_NUM_THREADS": "1"}
-    with tempfile.TemporaryDirectory() as tmp:
-        out = subprocess.run(
-            ["valgrind", "--tool=callgrind", "--trace-children=yes",
-             f"--callgrind-out-file={tmp}/cg.%p", sys.executable, "-c", SNIPPET, str(tree),
-             args.scenario, args.controller, str(args.seed), str(duration)],
-            cwd=tree, env=env, capture_output=True, text=True, check=True)
-    counts = [int(line.split("Collected :")[1]) for line in out.stderr.splitlines()
-              if "Collected :" in line]
-    return counts[-1]
+    return callgrind_count(tree, SNIPPET, _argv(args, duration))
 
 
 def main() -> int:
@@ -81,34 +67,27 @@ def main() -> int:
     ap.add_argument("--short", type=float, default=0.5,
                     help="with --instructions: the shorter flight, s")
     args = ap.parse_args()
-    with tempfile.TemporaryDirectory() as tmp:
-        old_tree = Path(tmp) / "old"
-        subprocess.run(["git", "worktree", "add", "--detach", "-q", str(old_tree), args.old],
-                       cwd=ROOT, check=True)
-        try:
-            if args.instructions:
-                n = {}
-                for name, tree in (("old", old_tree), ("new", ROOT)):
-                    n[name] = instructions(tree, args, args.duration) - instructions(
-                        tree, args, args.short)
-                    print(f"{name}: {n[name] / 1e6:.1f} M instructions for "
-                          f"{args.duration - args.short:g} s of flight", flush=True)
-                print(f"{args.scenario} {args.controller}: instructions new/old = "
-                      f"{n['new'] / n['old']:.3f}")
-                return 0
-            walls: dict[str, list[float]] = {"old": [], "new": []}
-            cpus: dict[str, list[float]] = {"old": [], "new": []}
-            for k in range(args.repeats):
-                for name, tree in (("old", old_tree), ("new", ROOT)):
-                    r = run_once(tree, args)
-                    walls[name].append(r["wall_s"])
-                    cpus[name].append(r["cpu_s"])
-                    print(f"run {k} {name}: {r['wall_s']:.2f} s wall, {r['cpu_s']:.2f} s CPU, "
-                          f"{r['rows']} rows, "
-                          f"steady-state error {100 * r['ss_mean_err_m']:.2f} cm", flush=True)
-        finally:
-            subprocess.run(["git", "worktree", "remove", "--force", str(old_tree)], cwd=ROOT,
-                           check=False)
+    with old_worktree(args.old) as old_tree:
+        if args.instructions:
+            n = {}
+            for name, tree in (("old", old_tree), ("new", ROOT)):
+                n[name] = instructions(tree, args, args.duration) - instructions(
+                    tree, args, args.short)
+                print(f"{name}: {n[name] / 1e6:.1f} M instructions for "
+                      f"{args.duration - args.short:g} s of flight", flush=True)
+            print(f"{args.scenario} {args.controller}: instructions new/old = "
+                  f"{n['new'] / n['old']:.3f}")
+            return 0
+        walls: dict[str, list[float]] = {"old": [], "new": []}
+        cpus: dict[str, list[float]] = {"old": [], "new": []}
+        for k in range(args.repeats):
+            for name, tree in (("old", old_tree), ("new", ROOT)):
+                r = run_once(tree, args)
+                walls[name].append(r["wall_s"])
+                cpus[name].append(r["cpu_s"])
+                print(f"run {k} {name}: {r['wall_s']:.2f} s wall, {r['cpu_s']:.2f} s CPU, "
+                      f"{r['rows']} rows, "
+                      f"steady-state error {100 * r['ss_mean_err_m']:.2f} cm", flush=True)
     for what, times in (("wall", walls), ("CPU", cpus)):
         old, new = statistics.median(times["old"]), statistics.median(times["new"])
         print(f"{args.scenario} {args.controller} {args.duration:g} s, {what}: median old "

@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 import copy
 import json
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -59,8 +59,8 @@ def _scale_at(block: dict[str, Any], path: tuple[str, ...], scale: float) -> boo
     if not isinstance(node, dict) or path[-1] not in node:
         return False
     value = node[path[-1]]
-    mul: Callable[[Any], float] = lambda x: float(x) * scale  # noqa: E731
-    node[path[-1]] = [mul(x) for x in value] if isinstance(value, list) else mul(value)
+    node[path[-1]] = ([float(x) * scale for x in value] if isinstance(value, list)
+                      else float(value) * scale)
     return True
 
 
