@@ -137,10 +137,13 @@ def run(k: float, seconds: float, out: Path, recorder: list[str]) -> dict[str, A
     rec.wait(timeout=30)
     node.destroy_node()
     rclpy.try_shutdown(context=ctx)
-    got = open_bag(out).counts()
+    # the recorder records the names as resolved in its namespace (the root here)
+    counts = open_bag(out).counts()
+    got = {t.name: counts.get(t.name if t.name.startswith("/") else f"/{t.name}", 0)
+           for t in msgs}
     total_sent = sum(sent.values())
-    total_got = sum(got.get(t.name, 0) for t in msgs)
-    lost = {t.name: n - got.get(t.name, 0) for t, n in sent.items() if n != got.get(t.name, 0)}
+    total_got = sum(got.values())
+    lost = {t.name: n - got[t.name] for t, n in sent.items() if n != got[t.name]}
     return {"k": k, "lost": lost, "sent_per_s": total_sent / wall, "recorded": total_got,
             "sent": total_sent,
             "dropped": total_sent - total_got, "bytes": out.stat().st_size, "wall": wall,

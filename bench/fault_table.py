@@ -1,6 +1,7 @@
 """The README's fault table (issue 7): clelia_mass at 45 Hz under injected faults.
 
-Run: ``.venv/bin/python bench/fault_table.py [--seed 0] [--estimator kalman]``. With
+Run: ``.venv/bin/python bench/fault_table.py [--seed 0] [--estimator kalman] [--overlay F]``
+(``--overlay``: a params overlay such as ``params/profiles/tuned_45hz.yaml``). With
 ``--estimator kalman`` the model-based filter estimates (``stamp_jitter`` set to the case's
 jitter fault: the mocap's own number, as a user would set it). For each fault prints the
 steady-state mean error and max error (t >= 30 s), the max error after the fault starts (for
@@ -12,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 from typing import Any
 
 from quadnn_core.metrics import metrics_of
@@ -30,14 +32,14 @@ CASES: list[tuple[str, list[str], str]] = [
 ]
 
 
-def one(case: tuple[str, list[str], str, int, str]) -> dict[str, Any]:
-    name, faults, ctrl, seed, estimator = case
+def one(case: tuple[str, list[str], str, int, str, tuple[Path, ...]]) -> dict[str, Any]:
+    name, faults, ctrl, seed, estimator, overlays = case
     est: dict[str, Any] = {"kind": estimator}
     if estimator == "kalman":
         est["stamp_jitter"] = float(sum(float(f.split(":")[1]) for f in faults
                                         if f.startswith("jitter:")))
     log, run = run_scenario("clelia_mass", ctrl, seed, faults=faults,
-                            sim_overrides={"estimator": est})
+                            sim_overrides={"estimator": est}, overlays=overlays)
     m = metrics_of(log, run.scenario.metrics)
     m["case"] = name
     return m
@@ -47,8 +49,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--estimator", choices=("differences", "kalman"), default="differences")
+    ap.add_argument("--overlay", type=Path, action="append", default=[])
     args = ap.parse_args()
-    jobs = [(n, f, c, args.seed, args.estimator) for n, f, c in CASES]
+    jobs = [(n, f, c, args.seed, args.estimator, tuple(args.overlay)) for n, f, c in CASES]
     with ProcessPoolExecutor(2) as ex:
         res = list(ex.map(one, jobs))
     print("| fault | ss mean err (cm) | max err t >= 30 s (cm) | max err after fault (cm) | "

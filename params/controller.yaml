@@ -112,6 +112,9 @@
       psi_B: 2.0
       psi_eps1: 0.2
       psi_eps2: 1.0e-3
+      max_disturbance: 0.0            # m/s^2 per axis the network must output; sets
+                                      #   theta_B = this / ||W(0)|| (0: theta_B as given;
+                                      #   README "The disturbance bound")
     ia:                               # integral action = the paper's "degenerate NN" (Sec. VI)
       k_I: 10.0                       # 1/s, dd_hat/dt = k_I Proj(beta z_p + z_v - k3 d_hat)
       k3: 0.01                        # 1/s, leakage

@@ -7,6 +7,14 @@
       inertia: [7.0e-4, 7.0e-4, 1.3e-3]  # kg m^2
       gravity: 9.81                   # m/s^2
       floor: true                     # a floor at z = 0 (NED)
+      contact:                        # the floor (quadnn_core/airframe/contact.py): 0.5 mm deep at rest
+        stiffness: 5000.0             # N/m
+        damping: 70.0                 # N s/m (critical for the mass)
+        friction: 0.5                 # Coulomb mu (x/y and yaw)
+        slip_speed: 0.01              # m/s, friction regularised below it
+        foot_radius: 0.1              # m, levels a tilted vehicle, yaw friction arm
+        angular_damping: 0.01         # m s, roll/pitch damping per N of normal force
+        max_penetration: 0.01         # m, backstop clamp
       integrator_rate: 1000.0         # Hz, fixed-step RK4
       rotors:
         arm_length: 0.1               # m, X layout
@@ -24,7 +32,7 @@
         c_g: 2.6e-3                   # N m^2
         z0: 0.5                       # m
         p_z_min: 0.02                 # m
-        form: bounded                 # bounded | printed
+        form: bounded                 # bounded | printed | thrust_scaled (x T/(m g)): missions, profiles
       board:                          # the vehicle's flight-board rate loop (gyro damping)
         enabled: true
         rate_damping: [0.098, 0.0952, 0.0]  # N m s = [j1 K_d[1], j2 K_d[0], 0] / |delta|

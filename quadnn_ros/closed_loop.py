@@ -74,6 +74,21 @@ NODES = ("controller", "recorder", "sim", "mission")
 #: Exit codes of the sim node (quadnn_ros.nodes.sim).
 SIM_OK, SIM_NONFINITE = 0, 3
 _PR_SET_PDEATHSIG = 1
+#: Environment variable: a folder; each node then runs under cProfile and writes NAME.prof there.
+PROFILE_ENV = "QUADNN_PROFILE"
+#: ``python -c`` running a module under cProfile on CPU time (a loaded machine's wall time
+#: would charge the waits for a core to whatever ran when the process lost it).
+_PROFILED = """import cProfile, runpy, sys, time
+out, mod = sys.argv[1], sys.argv[2]
+sys.argv = [mod, *sys.argv[3:]]
+prof = cProfile.Profile(time.process_time)
+try:
+    prof.runcall(runpy.run_module, mod, run_name="__main__")
+except SystemExit:
+    pass
+finally:
+    prof.dump_stats(out)
+"""
 
 
 class LoopError(RuntimeError):
@@ -237,6 +252,10 @@ def node_command(name: str, params_file: Path, namespace: str = "") -> list[str]
     exe = Path(sys.executable).parent / name
     head = [str(exe)] if exe.is_file() and os.access(exe, os.X_OK) else \
         [sys.executable, "-m", f"quadnn_ros.nodes.{name}"]
+    prof = os.environ.get(PROFILE_ENV)
+    if prof:  # each node under cProfile (bench/bench_lockstep.py --profile)
+        out = Path(prof) / f"{name}{'_' + namespace if namespace else ''}.prof"
+        head = [sys.executable, "-c", _PROFILED, str(out), f"quadnn_ros.nodes.{name}"]
     ns = ["-r", f"__ns:=/{namespace}"] if namespace else []
     return [*head, "--ros-args", *ns, "--params-file", str(params_file)]
 

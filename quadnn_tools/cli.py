@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from msg_bridge.bag import BagError
-from quadnn_core.airframe import Airframe
+from quadnn_core.airframe import Airframe, AirframeParams
 from quadnn_core.config import ConfigError, from_mapping
 from quadnn_core.control.mission import Step, parse_mission
 from quadnn_core.control.phases import PhaseParams
@@ -36,6 +36,7 @@ from quadnn_tools.calibrate_cli import add_calibrate_parser
 from quadnn_tools.params_files import (
     RunConfig,
     Scenario,
+    deep_merge,
     load_scenario,
     profile_scenario,
     read_yaml,
@@ -43,6 +44,7 @@ from quadnn_tools.params_files import (
     scenario_names,
 )
 from quadnn_tools.sweep import add_sweep_parser
+from quadnn_tools.tune import add_tune_parser
 from quadnn_tools.vehicle_cli import add_vehicle_parser
 
 #: The distribution whose metadata holds the version (setup.py's name).
@@ -65,19 +67,33 @@ def load_mission(path: Path) -> tuple[list[Step], PhaseParams]:
     raw = read_yaml(path)
     if not isinstance(raw, dict) or not isinstance(raw.get("steps"), list):
         raise ConfigError(str(path), "steps", "expected a mapping with a list of steps")
-    unknown = set(raw) - {"steps", "phases"}
+    unknown = set(raw) - {"steps", "phases", "airframe"}
     if unknown:
-        raise ConfigError(str(path), sorted(unknown)[0], "unknown key (expected steps, phases)")
+        raise ConfigError(str(path), sorted(unknown)[0],
+                          "unknown key (expected steps, phases, airframe)")
     phases = from_mapping(PhaseParams, raw.get("phases") or {}, source=str(path))
     return parse_mission(raw["steps"], source=str(path)), phases
+
+
+def mission_airframe(path: Path) -> dict[str, Any]:
+    """A mission file's ``airframe`` block: the simulated floor it is flown over (merged over
+    the scenario's or profile's airframe by ``quadnn sim --mission``; a real flight has none)."""
+    raw = read_yaml(path)
+    block = raw.get("airframe") if isinstance(raw, dict) else None
+    if block is None:
+        return {}
+    if not isinstance(block, dict):
+        raise ConfigError(str(path), "airframe", f"expected a mapping, got {block!r}")
+    from_mapping(AirframeParams, block, source=str(path))  # its keys and values, checked here
+    return block
 
 
 def run_scenario(scenario: str | Scenario, controller: str, seed: int, *,
                  duration: float | None = None, controller_file: Path | None = None,
                  sim_file: Path | None = None, faults: list[str] | None = None,
                  mission: Path | None = None, ss_start: float | None = None,
-                 progress: Any = None,
-                 sim_overrides: dict[str, Any] | None = None) -> tuple[SimLog, RunConfig]:
+                 progress: Any = None, sim_overrides: dict[str, Any] | None = None,
+                 overlays: tuple[Path, ...] = ()) -> tuple[SimLog, RunConfig]:
     """Resolve a scenario from the params files and fly it once (with ``mission``: from the
     floor below the scenario's initial position, as the mission file commands; ``ss_start``
     overrides the scenario's steady-state window; ``progress(t, duration)`` is called as the
@@ -87,13 +103,15 @@ def run_scenario(scenario: str | Scenario, controller: str, seed: int, *,
     if duration is not None:
         overrides["duration"] = float(duration)
     steps, phases = load_mission(mission) if mission is not None else (None, None)
+    if mission is not None:
+        sc = replace(sc, airframe=deep_merge(sc.airframe, mission_airframe(mission)))
     if steps is not None:
         x, y, _ = resolve_run(sc, controller_file=controller_file,
                               sim_file=sim_file).sim.initial_position
         overrides["initial_position"] = [x, y, 0.0]
         overrides["initial_velocity"] = [0.0, 0.0, 0.0]
     run = resolve_run(sc, controller_file=controller_file, sim_file=sim_file,
-                      sim_overrides=overrides)
+                      sim_overrides=overrides, overlays=overlays)
     if ss_start is not None:
         run = replace(run, scenario=replace(sc, metrics={**sc.metrics,
                                                          "ss_start": float(ss_start)}))
@@ -108,12 +126,14 @@ def run_scenario(scenario: str | Scenario, controller: str, seed: int, *,
     return log, run
 
 
-def _compare_job(job: tuple[str, str, int, float | None, float | None]) -> dict[str, Any]:
-    """One (scenario, controller, seed, duration, ss_start) run for ``quadnn compare`` (runs in
-    a worker process)."""
-    scenario, controller, seed, duration, ss_start = job
+def _compare_job(job: tuple[str, str, int, float | None, float | None, tuple[Path, ...]]
+                 ) -> dict[str, Any]:
+    """One (scenario, controller, seed, duration, ss_start, overlays) run for ``quadnn
+    compare`` (runs in a worker process)."""
+    scenario, controller, seed, duration, ss_start, overlays = job
     t0 = time.perf_counter()
-    log, run = run_scenario(scenario, controller, seed, duration=duration, ss_start=ss_start)
+    log, run = run_scenario(scenario, controller, seed, duration=duration, ss_start=ss_start,
+                            overlays=overlays)
     m = metrics_of(log, run.scenario.metrics)
     m["wall_time_s"] = time.perf_counter() - t0
     step = max(1, round(0.02 / float(np.median(np.diff(log.t))))) if len(log.t) > 1 else 1
@@ -163,8 +183,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
     sc = load_scenario(args.scenario)  # fail early on a bad name
     controllers = args.controllers or list(CONTROLLERS)
-    jobs = [(args.scenario, c, s, args.duration, args.ss_start)
-            for c in controllers for s in range(args.seeds)]
+    first = args.first_seed
+    jobs = [(args.scenario, c, s, args.duration, args.ss_start, tuple(args.overlay))
+            for c in controllers for s in range(first, first + args.seeds)]
     t0 = time.perf_counter()
     outs = []
     with ProcessPoolExecutor(args.workers) as ex, \
@@ -179,8 +200,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
         results[c].append(out["metrics"])
         series[c].append((out["t"], out["err"]))
     table = compare_table(results)
-    title = (f"{args.scenario}, {args.seeds} seeds, {len(jobs)} runs in {wall:.0f} s wall "
-             f"({args.workers} workers); mean ± std over seeds")
+    title = (f"{args.scenario}, seeds {first}-{first + args.seeds - 1}, {len(jobs)} runs in "
+             f"{wall:.0f} s wall ({args.workers} workers); mean ± std over seeds")
     ss, source = ss_source(sc, args.ss_start)
     end = max((m["duration_s"] for runs in results.values() for m in runs), default=0.0)
     note = window_note(ss, end, source, what="the ss_* columns are n/a")
@@ -223,16 +244,20 @@ def cmd_sim(args: argparse.Namespace) -> int:
         log, run = run_scenario(scenario, args.controller, args.seed, duration=args.duration,
                                 controller_file=cfile, sim_file=sfile, faults=args.fault,
                                 mission=args.mission, ss_start=args.ss_start,
-                                progress=advance)
+                                progress=advance, overlays=tuple(args.overlay))
         advance(float(run.sim.duration), float(run.sim.duration))
     wall = time.perf_counter() - t0
     m = metrics_of(log, run.scenario.metrics)
     if args.mission is not None:
         m["mission"] = log.meta["mission"]
+        m["floor_contacts"] = [{"t_s": tc, "v_z_m_s": vz}
+                               for tc, vz in log.meta["floor_contacts"]]  # type: ignore[attr-defined]
         m["phases"] = phase_metrics(log)
         for name, pm in m["phases"].items():
             print(f"  {name:8s} {pm['duration_s']:6.2f} s  mean error "
                   f"{100 * pm['mean_err_m']:6.2f} cm  max {100 * pm['max_err_m']:6.2f} cm")
+        for c in m["floor_contacts"]:
+            print(f"  touchdown at {c['t_s']:.3f} s, {c['v_z_m_s']:.3f} m/s down")
     m["wall_time_s"] = wall
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
@@ -273,6 +298,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
     return 0 if log.status is ExitStatus.COMPLETED else 3
 
 
+OVERLAY_HELP = ("params file overlaid on the scenario, setting only its keys (a quadnn tune "
+                "result, params/profiles/tuned_45hz.yaml); repeatable, applied in order")
 SS_HELP = ("start of the steady-state window the ss_* metrics average over (s; default: the "
            "scenario's metrics.ss_start, else 30)")
 
@@ -300,6 +327,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="controller params file (default params/controller.yaml)")
     s.add_argument("--sim-params", type=Path, default=None,
                    help="sim params file (default params/sim.yaml)")
+    s.add_argument("--overlay", type=Path, action="append", default=[], metavar="FILE",
+                   help=OVERLAY_HELP)
     s.add_argument("--mission", type=Path, default=None, metavar="FILE",
                    help="fly a mission file from the floor (params/missions/clelia.yaml): "
                         "metrics per flight phase")
@@ -314,7 +343,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_sim)
     c = sub.add_parser("compare", help="every controller on the same seeds, in parallel")
     c.add_argument("--scenario", default="clelia_mass")
-    c.add_argument("--seeds", type=int, default=5, help="seeds 0..K-1")
+    c.add_argument("--seeds", type=int, default=5, help="K seeds, from --first-seed (0..K-1)")
+    c.add_argument("--first-seed", type=int, default=0,
+                   help="first seed (10 with --seeds 5: the held-out seeds 10-14 of quadnn tune)")
+    c.add_argument("--overlay", type=Path, action="append", default=[], metavar="FILE",
+                   help=OVERLAY_HELP)
     c.add_argument("--controllers", nargs="+", choices=CONTROLLERS, default=None,
                    help="default: all")
     c.add_argument("--duration", type=float, default=None, help="override duration (s)")
@@ -327,6 +360,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="no progress bar (there is none when stderr is not a terminal)")
     c.set_defaults(func=cmd_compare)
     add_sweep_parser(sub)
+    add_tune_parser(sub)
     add_bag_parsers(sub)
     add_vehicle_parser(sub)
     add_calibrate_parser(sub)

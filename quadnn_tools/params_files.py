@@ -92,8 +92,8 @@ def deep_merge(base: Mapping[str, Any], overlay: Mapping[str, Any]) -> dict[str,
             head, rest = k.split(".", 1)
             v = {rest: v}
             k = head
-        if isinstance(v, Mapping) and isinstance(out.get(k), Mapping):
-            out[k] = deep_merge(out[k], v)
+        if isinstance(v, Mapping):  # a new section too: its own dotted keys nest
+            out[k] = deep_merge(out[k] if isinstance(out.get(k), Mapping) else {}, v)
         else:
             out[k] = copy.deepcopy(v)
     return out
@@ -162,26 +162,58 @@ class RunConfig:
     controller_source: str
 
 
+def load_overlay(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The controller and sim blocks of an overlay params file (either may be absent, not both).
+
+    An overlay sets only some keys (``quadnn tune``'s result, ``params/profiles/*.yaml``); it is
+    merged over the scenario as a second ROS ``--params-file`` is merged over the first.
+    """
+    blocks: list[dict[str, Any]] = []
+    for node in (CONTROLLER_NODE, SIM_NODE):
+        try:
+            blocks.append(load_params_file(path, node))
+        except ConfigError as exc:
+            if exc.key != node:  # unreadable, invalid YAML, a bad block: not "no block"
+                raise
+            blocks.append({})
+    if not blocks[0] and not blocks[1]:
+        raise ConfigError(str(path), "<file>", "an overlay needs a "
+                          f"'{params_key(CONTROLLER_NODE)}' or '{params_key(SIM_NODE)}' block "
+                          "with parameters")
+    return blocks[0], blocks[1]
+
+
 def resolve_run(scenario: Scenario, *, base: Path | None = None,
                 controller_file: Path | None = None, sim_file: Path | None = None,
-                sim_overrides: Mapping[str, Any] | None = None) -> RunConfig:
-    """Merge the base params files with the scenario's overrides and validate them."""
+                sim_overrides: Mapping[str, Any] | None = None,
+                overlays: tuple[Path, ...] = ()) -> RunConfig:
+    """Merge the base params files with the scenario's overrides, then the ``overlays``
+    (:func:`load_overlay`, in order), and validate them."""
     base = base or params_dir()
     cfile = controller_file or base / "controller.yaml"
     sfile = sim_file or base / "sim.yaml"
     ctrl = deep_merge(load_params_file(cfile, CONTROLLER_NODE), scenario.controller)
     simp = load_params_file(sfile, SIM_NODE)
+    srcs = ""
+    for path in overlays:
+        over_ctrl, over_sim = load_overlay(path)
+        ctrl, simp = deep_merge(ctrl, over_ctrl), deep_merge(simp, over_sim)
+        srcs += f" + {path}"
     unknown = sorted(set(simp) - {"airframe", "sim"})
     if unknown:
         raise ConfigError(str(sfile), unknown[0], "unknown parameter (known: airframe, sim)")
     air_map = deep_merge(simp.get("airframe", {}), scenario.airframe)
     sim_map = deep_merge(simp.get("sim", {}), scenario.sim)
+    for path in overlays:  # over the scenario too
+        _, over_sim = load_overlay(path)
+        air_map = deep_merge(air_map, over_sim.get("airframe", {}))
+        sim_map = deep_merge(sim_map, over_sim.get("sim", {}))
     if sim_overrides:
         sim_map = deep_merge(sim_map, sim_overrides)
-    src = f"{sfile} + {scenario.path}"
+    src = f"{sfile} + {scenario.path}{srcs}"
     airframe = from_mapping(AirframeParams, air_map, source=src)
     sim = from_mapping(SimConfig, sim_map, source=src)
-    return RunConfig(scenario, airframe, sim, ctrl, f"{cfile} + {scenario.path}")
+    return RunConfig(scenario, airframe, sim, ctrl, f"{cfile} + {scenario.path}{srcs}")
 
 
 def profile_scenario(path: Path) -> Scenario:

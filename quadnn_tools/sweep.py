@@ -75,7 +75,7 @@ from quadnn_core.sim.batch import (
 )
 from quadnn_core.sim.log import SimLog
 from quadnn_core.trajectories import make_trajectory
-from quadnn_tools.params_files import deep_merge, load_scenario, resolve_run
+from quadnn_tools.params_files import RunConfig, deep_merge, load_scenario, resolve_run
 
 SWEEP_CONTROLLERS = CONTROLLERS
 METRIC_KEYS = ("ss_mean_err_m", "ss_std_err_m", "ss_mean_err_xy_m", "rmse_m", "max_err_m",
@@ -148,18 +148,18 @@ class Cell:
     fallback: str = ""  # why the batch refused the cell's runs (engine "sequential")
 
 
-def _resolve_key(key: str, law: str, ctrl_keys: set[str], air_keys: set[str],
-                 sim_keys: set[str]) -> str:
+def resolve_key(key: str, law: str, ctrl_keys: set[str], air_keys: set[str],
+                sim_keys: set[str], *, source: str = _SRC) -> str:
     """The full dotted key for controller ``law`` (``h_p`` -> ``network.h_p``, ``gains.k_R``
     -> ``gnn.gains.k_R`` for gnn, when unique); ConfigError if unknown or ignored by ``law``."""
     if key.startswith("sim."):
         if key[4:] not in sim_keys:
-            raise ConfigError(_SRC, key, "unknown sim parameter (known: "
+            raise ConfigError(source, key, "unknown sim parameter (known: "
                               f"{', '.join(sorted(sim_keys))})")
         return key
     if key.startswith("airframe."):
         if key[9:] not in air_keys:
-            raise ConfigError(_SRC, key, "unknown airframe parameter (known: "
+            raise ConfigError(source, key, "unknown airframe parameter (known: "
                               f"{', '.join(sorted(air_keys))})")
         return key
     scope = controller_keys(law, ctrl_keys)
@@ -176,9 +176,15 @@ def _resolve_key(key: str, law: str, ctrl_keys: set[str], air_keys: set[str],
         why = f"not a parameter of controller {law!r} (it would be ignored)"
     else:
         why = "unknown controller parameter"
-    raise ConfigError(_SRC, key, f"{why}; use a dotted key such as network.h_p, gains.beta, "
+    raise ConfigError(source, key, f"{why}; use a dotted key such as network.h_p, gains.beta, "
                       "adaptation.K_theta, gains.k_R (gnn), sim.duration or "
                       "airframe.wind.enabled")
+
+
+def run_keys(run: RunConfig) -> tuple[set[str], set[str], set[str]]:
+    """The dotted controller, airframe and sim keys of ``run`` (for :func:`resolve_key`)."""
+    return (set(flatten(run.controller_params)), set(flatten(dataclasses.asdict(run.airframe))),
+            set(flatten(dataclasses.asdict(run.sim))))
 
 
 def _like(base: Any, v: Any) -> Any:
@@ -214,11 +220,7 @@ def make_plan(spec: dict[str, Any]) -> Plan:
     sc = load_scenario(spec["scenario"])
     over = {"duration": float(spec["duration"])} if spec["duration"] is not None else {}
     base = resolve_run(sc, sim_overrides=over)
-    ctrl_keys = set(flatten(base.controller_params))
-    air_keys = set(flatten(dataclasses.asdict(base.airframe)))
-    sim_keys = set(flatten(dataclasses.asdict(base.sim)))
-    keys = [_resolve_key(k, spec["controller"], ctrl_keys, air_keys, sim_keys)
-            for k, _ in spec["params"]]
+    keys = [resolve_key(k, spec["controller"], *run_keys(base)) for k, _ in spec["params"]]
     base_vals = dict(flatten(base.controller_params))
     for prefix, obj in (("airframe", base.airframe), ("sim", base.sim)):
         base_vals.update({f"{prefix}.{k}": v for k, v in flatten(dataclasses.asdict(obj)).items()})
@@ -409,8 +411,9 @@ def default_log_every(scenario: str) -> int:
     return max(1, round(rate / 100.0))
 
 
-def _check_spec(out: Path, spec: dict[str, Any]) -> None:
-    path = out / "sweep.json"
+def check_spec(path: Path, spec: dict[str, Any], keys: Sequence[str] = SPEC_KEYS,
+               what: str = "sweep") -> None:
+    """Write ``spec`` to ``path``, or check it equals the one there (a resumed ``what``)."""
     stored_text = json.dumps(spec, indent=2) + "\n"
     if path.exists():
         try:
@@ -419,9 +422,9 @@ def _check_spec(out: Path, spec: dict[str, Any]) -> None:
             raise ConfigError(str(path), "<file>", "not valid JSON") from None
         # JSON round trip of this spec, so tuples/lists and ints/floats compare alike
         if old != json.loads(stored_text):
-            diff = [k for k in SPEC_KEYS if old.get(k) != json.loads(stored_text).get(k)]
+            diff = [k for k in keys if old.get(k) != json.loads(stored_text).get(k)]
             raise ConfigError(str(path), ", ".join(diff) or "<file>",
-                              "this directory holds a different sweep (differs in: "
+                              f"this directory holds a different {what} (differs in: "
                               f"{', '.join(diff)}); rerun with the same arguments to resume, "
                               "or use another --out")
         return
@@ -523,15 +526,15 @@ def run_sweep(args: argparse.Namespace) -> int:
     plan = make_plan(spec)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    lock = _lock(out)  # held until this process exits (or dies)
+    lock = lock_dir(out, "quadnn sweep")  # held until this process exits (or dies)
     try:
         return _sweep(args, spec, plan, out)
     finally:
         lock.close()
 
 
-def _lock(out: Path) -> Any:
-    """An exclusive lock on ``DIR/.lock``: one sweep per directory at a time."""
+def lock_dir(out: Path, what: str) -> Any:
+    """An exclusive lock on ``DIR/.lock``: one ``what`` per directory at a time."""
     import fcntl
 
     f = open(out / ".lock", "a")  # kept open while the sweep runs
@@ -539,13 +542,13 @@ def _lock(out: Path) -> Any:
         fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError:
         f.close()
-        raise ConfigError(str(out), "--out", "another quadnn sweep is running in this "
+        raise ConfigError(str(out), "--out", f"another {what} is running in this "
                           "directory") from None
     return f
 
 
 def _sweep(args: argparse.Namespace, spec: dict[str, Any], plan: Plan, out: Path) -> int:
-    _check_spec(out, spec)
+    check_spec(out / "sweep.json", spec)
     cols = columns(plan.keys)
     csv_path = out / "results.csv"
     _add_engine_column(csv_path, cols)

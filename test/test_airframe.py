@@ -113,20 +113,6 @@ def test_free_fall_follows_the_parabola() -> None:
     np.testing.assert_allclose(st.v, v0 + 9.81 * t * E3, atol=1e-10)
 
 
-def test_floor_stops_a_falling_vehicle_at_z_zero() -> None:
-    # given a vehicle 5 cm above the floor with the motors off
-    af = Airframe(_params(floor=True))
-    st = af.initial_state([0.0, 0.0, -0.05])
-    rng = np.random.default_rng(0)
-    # when it falls for 0.5 s
-    for _ in range(500):
-        st, _ = af.step(st, Command(0.0, np.zeros(3)), 1e-3, rng)
-        assert st.p[2] <= 0.0
-    # then it rests on the floor
-    assert st.p[2] == 0.0
-    assert st.v[2] == 0.0
-
-
 def test_torque_free_spin_conserves_momentum_energy_and_orthonormality() -> None:
     # given an asymmetric body spinning about all axes, no torque
     inertia = (7e-4, 9e-4, 1.3e-3)
@@ -323,11 +309,12 @@ def test_aero_closed_form_equals_the_per_rotor_sum() -> None:
 
 
 @pytest.mark.parametrize("in_rotor_airspeed", [True, False])
-@pytest.mark.parametrize("form", ["bounded", "printed"])
+@pytest.mark.parametrize("form", ["bounded", "printed", "thrust_scaled"])
 def test_accelerations_equal_eq5_with_the_reference_disturbance(
     in_rotor_airspeed: bool, form: str
 ) -> None:
-    # given every effect on and random states, some inside the ground-effect zone
+    # given every effect on and random states, some inside the ground-effect zone, some on
+    # the floor (an initial height below it starts at the contact's resting depth)
     base = AirframeParams()
     p = dataclasses.replace(
         base,
@@ -338,7 +325,7 @@ def test_accelerations_equal_eq5_with_the_reference_disturbance(
     af = Airframe(p)
     rng = np.random.default_rng(9)
     for k in range(100):
-        st = _random_state(af, rng, height=0.01 + 0.8 * k / 100)
+        st = _random_state(af, rng, height=-0.01 + 0.8 * k / 100)
         T, tau = af.allocation.wrench(st.rotor_thrust)
         # when the integrator's derivative is compared with eq. (5) and disturbance()
         f_d, tau_d = af.disturbance(st)

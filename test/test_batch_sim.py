@@ -87,7 +87,14 @@ def assert_same(seq: SimLog, bat: SimLog, label: str) -> None:
     assert bat.status is seq.status, label
     assert bat.message == seq.message, label
     assert bat.controller == seq.controller, label
-    assert {k: v for k, v in bat.meta.items() if k != RERUN_KEY} == seq.meta, label
+    skip = (RERUN_KEY, "floor_contacts")
+    assert ({k: v for k, v in bat.meta.items() if k not in skip}
+            == {k: v for k, v in seq.meta.items() if k not in skip}), label
+    # the same touchdowns: the same integrator steps, the speeds within TOL
+    c_seq, c_bat = seq.meta["floor_contacts"], bat.meta["floor_contacts"]
+    assert [t for t, _ in c_bat] == [t for t, _ in c_seq], label
+    np.testing.assert_allclose([v for _, v in c_bat], [v for _, v in c_seq], rtol=0, atol=TOL,
+                               err_msg=label)
     assert len(bat.t) == len(seq.t), label
     assert set(STATES) <= set(ARRAYS)
     for name in ARRAYS:
@@ -144,7 +151,7 @@ def test_varied_batch_equals_sequential_runs_over_3_s() -> None:
              sim={"initial_position": (0.0, 0.0, -0.2), "duration": 3.0}, seed=13),
         Case(traj=Hover(position=(0.0, 0.0, -0.3)),
              sim={"initial_position": (0.1, 0.0, -0.1), "duration": 3.0}, seed=14),
-        # on the floor, too weak to lift off: the floor holds it at z = 0
+        # on the floor, too weak to lift off: the floor's contact holds it
         Case("nn_off", traj=Hover(position=(0.0, 0.0, -0.5)), ctrl={"model": {"mass": 0.05}},
              sim={"initial_position": (0.0, 0.0, 0.0), "duration": 2.0,
                   "divergence_error": 0.8}, seed=15),
@@ -169,7 +176,8 @@ def test_varied_batch_equals_sequential_runs_over_3_s() -> None:
     status = [lg.status for lg in logs]
     assert status[5] is ExitStatus.DIVERGED and len(logs[5].t) == 1
     assert status[6] is ExitStatus.DIVERGED and 100 < len(logs[6].t) < 3000
-    assert (logs[4].p[:, 2] == 0.0).all()  # the floor
+    # the floor carries it, a fraction of a millimetre deep (contact.max_penetration: 1 cm)
+    assert (logs[4].p[:, 2] > 0.0).all() and logs[4].p[:, 2].max() < 1e-3
     assert sum(s is ExitStatus.COMPLETED for s in status) == len(cases) - 2
 
 
@@ -341,12 +349,16 @@ def test_mass_and_rotor_steps_on_the_batch_equal_sequential_runs() -> None:
 @pytest.mark.parametrize(("change", "field"), [
     ({"wind": {"sample_time": 0.0015}}, "airframe.wind.sample_time"),
     ("gnn", "controller"),
+    ("kalman", "sim.estimator.kind"),
 ])
 def test_unsupported_configurations_are_refused_by_name(change: Any, field: str) -> None:
     run = Case(air=change if isinstance(change, dict) else {}).batch_run()
     if change == "gnn":
         run = dataclasses.replace(run, kind="gnn", controller=gnn_config(
             scenario("clelia_wind").controller_params))
+    if change == "kalman":  # the model-based filter: the batch must not fly the differences
+        run = dataclasses.replace(run, sim=dataclasses.replace(
+            run.sim, estimator=dataclasses.replace(run.sim.estimator, kind="kalman")))
     with pytest.raises(NotImplementedError, match=field.replace(".", r"\.")):
         simulate_batch([run])
 

@@ -35,8 +35,8 @@ def test_compare_writes_table_json_and_plot(tmp_path: Path,
 def test_same_seed_gives_the_same_run_in_a_worker() -> None:
     from quadnn_tools.cli import _compare_job
 
-    a = _compare_job(("ground_effect", "nn_off", 3, 8.0, None))["metrics"]
-    b = _compare_job(("ground_effect", "nn_off", 3, 8.0, None))["metrics"]
+    a = _compare_job(("ground_effect", "nn_off", 3, 8.0, None, ()))["metrics"]
+    b = _compare_job(("ground_effect", "nn_off", 3, 8.0, None, ()))["metrics"]
     assert a["ss_mean_err_m"] == b["ss_mean_err_m"]
 
 

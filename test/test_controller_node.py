@@ -434,3 +434,32 @@ def test_sim_time_drives_the_timer_and_the_command_stamps(flying: Any) -> None:
     mean_step = (stamps_ns[-1] - stamps_ns[0]) * 1e-9 / (len(stamps_ns) - 1)
     assert mean_step == pytest.approx(1.0 / RATE, abs=step_ns * 1e-9 / len(stamps_ns) + 1e-9)
     assert not any(m.wrench.force.z != m.wrench.force.z for _, m in got)  # no NaN
+
+
+def test_the_controller_process_serves_its_services_and_one_command_per_tick(
+        tmp_path: Path) -> None:
+    """The node as ``controller`` runs it (``spin_lean``: one wait set of its subscriptions,
+    timers and services): parameter and node services answer while it flies, and every
+    command has its own, later stamp (no tick runs twice)."""
+    from ros_helpers_controller import controller_process, random_domain, rig, wait_until
+    from std_srvs.srv import Trigger
+
+    if not CONTROLLER_EXE.exists():
+        pytest.skip("controller script not installed")
+    params = tmp_path / "controller.yaml"
+    params.write_text((Path(__file__).resolve().parent.parent / "params" / "controller.yaml")
+                      .read_text())
+    domain = random_domain()
+    with rig(domain) as r, controller_process(params, domain) as proc:
+        r.publish_poses = True
+        wait_until(lambda: len(r.wrench.since(0)) >= 20, 60.0, "20 commands", proc)
+        wait_until(r.reset_client.service_is_ready, 20.0, "the reset service", proc)
+        answer = r.call(r.reset_client.call_async(Trigger.Request()), 20.0, "reset")
+        assert answer.success and "reset" in answer.message
+        got = r.call(r.params.get_parameters(["control_rate"]), 20.0, "get_parameters")
+        assert parameter_value_to_python(got.values[0]) == 45.0
+        n = len(r.wrench.since(0))
+        wait_until(lambda: len(r.wrench.since(0)) >= n + 20, 60.0, "commands after the reset",
+                   proc)
+    stamps = [stamp_s(m) for _, m in r.wrench.since(0)]
+    assert all(b > a for a, b in itertools.pairwise(stamps))

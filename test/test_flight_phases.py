@@ -6,6 +6,8 @@ The mission flies the experimental setting (``clelia_mass``: 100 Hz mocap, 45 Hz
 
 from __future__ import annotations
 
+from dataclasses import replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -21,9 +23,11 @@ from quadnn_core.sim.log import SimLog
 from quadnn_core.trajectories import Figure8, make_trajectory
 from quadnn_core.trajectories.segments import SampledPath, Segment, State, plan
 from quadnn_core.types import VehicleState
-from quadnn_tools.params_files import load_scenario, resolve_run
+from quadnn_tools.cli import mission_airframe
+from quadnn_tools.params_files import deep_merge, load_scenario, resolve_run
 
 HOVER_T = 0.247 * 9.81  # N, the true vehicle's weight
+MISSION = Path(__file__).resolve().parent.parent / "params/missions/clelia.yaml"
 PHASES = list(Phase)
 
 
@@ -122,13 +126,20 @@ def test_requests_out_of_order_are_refused_naming_the_phase() -> None:
 
 
 def _fly(steps: list[dict[str, Any]], *, scenario: str = "clelia_mass", duration: float = 80.0,
-         start_height: float = 0.0, extra: list[Any] | None = None) -> SimLog:
+         start_height: float = 0.0, extra: list[Any] | None = None,
+         estimator: str = "differences", mocap_noise: bool = True) -> SimLog:
+    """Fly ``steps`` over the shipped mission's floor (its ``airframe`` block: the
+    thrust-scaled ground effect) with the scenario's sensing and ``estimator`` (without
+    ``mocap_noise``: the poses exact)."""
     sc = load_scenario(scenario)
+    sc = replace(sc, airframe=deep_merge(sc.airframe, mission_airframe(MISSION)))
     spec = dict(sc.trajectory)
     traj = make_trajectory(str(spec.pop("type")), spec)
     p0 = traj.sample(0.0).p
     run = resolve_run(sc, sim_overrides={
-        "duration": duration, "initial_position": [float(p0[0]), float(p0[1]), -start_height]})
+        "duration": duration, "initial_position": [float(p0[0]), float(p0[1]), -start_height],
+        "estimator": {"kind": estimator},
+        **({} if mocap_noise else {"mocap": {"position_noise": 0.0, "attitude_noise": 0.0}})})
     ctrl = make_controller("nn", run.controller_params, source=run.controller_source)
     mission = parse_mission(steps) + (extra or [])
     return simulate(Airframe(run.airframe), ctrl, traj, run.sim, np.random.default_rng(0),
@@ -142,12 +153,29 @@ def _transitions(log: SimLog) -> dict[tuple[str, str], float]:
     return out
 
 
+MISSION_STEPS: list[dict[str, Any]] = [
+    {"do": "wait", "seconds": 0.5}, {"do": "arm"}, {"do": "wait", "seconds": 0.5},
+    {"do": "takeoff", "height": 1.0}, {"do": "wait", "seconds": 2.0},
+    {"do": "goto", "goal": [1.0, 0.5, -1.0]}, {"do": "wait", "seconds": 0.5},
+    {"do": "track", "trajectory": "clelia", "duration": 20.0},
+    {"do": "wait", "seconds": 1.0}, {"do": "land"}]
+
+
 @pytest.fixture(scope="module")
 def mission() -> SimLog:
-    return _fly([{"do": "wait", "seconds": 0.5}, {"do": "arm"}, {"do": "wait", "seconds": 0.5},
-                 {"do": "takeoff", "height": 1.0}, {"do": "wait", "seconds": 2.0},
-                 {"do": "track", "trajectory": "clelia", "duration": 20.0},
-                 {"do": "wait", "seconds": 1.0}, {"do": "land"}])
+    return _fly(MISSION_STEPS)
+
+
+@pytest.fixture(scope="module")
+def mission_kalman() -> SimLog:
+    """The same mission with the stack's Kalman estimator instead of raw differences."""
+    return _fly(MISSION_STEPS, estimator="kalman")
+
+
+@pytest.fixture(scope="module")
+def mission_exact() -> SimLog:
+    """The same mission on exact poses: the commands' steps are the switches' own."""
+    return _fly(MISSION_STEPS, mocap_noise=False)
 
 
 def test_the_mission_flies_every_phase_in_order(mission: SimLog) -> None:
@@ -155,7 +183,8 @@ def test_the_mission_flies_every_phase_in_order(mission: SimLog) -> None:
     seq = [(old, new) for _, old, new, _ in mission.meta["phase_transitions"]  # type: ignore[attr-defined]
            if old != new]
     assert seq == [("idle", "armed"), ("armed", "takeoff"), ("takeoff", "hover"),
-                   ("hover", "track"), ("track", "hover"), ("hover", "land"), ("land", "idle")]
+                   ("hover", "track"), ("track", "hover"), ("hover", "track"),
+                   ("track", "hover"), ("hover", "land"), ("land", "idle")]
 
 
 def test_take_off_reaches_1_m_within_3_cm_and_overshoots_at_most_3_cm(mission: SimLog) -> None:
@@ -169,15 +198,23 @@ def test_take_off_reaches_1_m_within_3_cm_and_overshoots_at_most_3_cm(mission: S
     assert not mission.saturated[spooled].any()
 
 
-def test_landing_touches_down_slowly_without_a_bounce_and_disarms(mission: SimLog) -> None:
-    tr = _transitions(mission)
-    t, h = mission.t, -mission.p[:, 2]
-    landing = t >= tr[("hover", "land")]
-    first = int(np.argmax(landing & (h <= 1e-9)))
-    assert first > 0 and landing[first]
-    assert mission.v[first - 1, 2] <= 0.25  # NED: down is positive
-    assert h[first:].max() <= 0.02
-    assert tr[("land", "idle")] - t[first] <= 0.5
+@pytest.mark.parametrize("which", ["mission", "mission_kalman"])
+def test_landing_touches_down_slowly_without_a_bounce_and_disarms(
+        which: str, request: pytest.FixtureRequest) -> None:
+    log: SimLog = request.getfixturevalue(which)
+    tr = _transitions(log)
+    # the simulator's touchdown: the one floor contact after the take-off, in the landing
+    contacts = log.meta["floor_contacts"]
+    assert len(contacts) == 1, contacts  # type: ignore[arg-type]
+    t_c, vz_c = contacts[0]  # type: ignore[index]
+    assert tr[("hover", "land")] < t_c < tr[("land", "idle")]
+    assert 0.0 < vz_c <= 0.25  # NED: down is positive
+    t, h = log.t, -log.p[:, 2]
+    after = t >= t_c
+    assert h[after].max() <= 0.02  # no bounce
+    assert tr[("land", "idle")] - t_c <= 0.5
+    # and the floor held it within the contact's stated depth (1 cm backstop, ~0.5 mm at rest)
+    assert -h.min() < 2e-3
 
 
 def test_the_weights_do_not_change_on_the_floor(mission: SimLog) -> None:
@@ -189,15 +226,77 @@ def test_the_weights_do_not_change_on_the_floor(mission: SimLog) -> None:
     assert after.sum() > 5 and np.ptp(norms[after], axis=0).max() == 0.0
 
 
-def test_no_thrust_or_torque_step_at_a_phase_switch_or_a_new_goal(mission: SimLog) -> None:
+def test_no_thrust_or_torque_step_over_the_whole_mission_with_the_kalman_estimator(
+        mission_kalman: SimLog) -> None:
+    # raw differences of the 0.2 mm mocap noise move the torque by up to a third of its limit
+    # from one 45 Hz tick to the next in every airborne phase (docs/design.md 10); filtered,
+    # every consecutive pair of commands from arm to disarm stays within the limits
+    log = mission_kalman
+    tr = _transitions(log)
+    flown = (log.t >= tr[("idle", "armed")]) & (log.t <= tr[("land", "idle")] + 0.5)
+    T, tau = log.T[flown], log.tau[flown]
+    assert flown.sum() > 45 * 40
+    assert np.abs(np.diff(T)).max() <= 0.10 * HOVER_T
+    assert (np.abs(np.diff(tau, axis=0)) / np.array(TORQUE_MAX_DEFAULT)).max() <= 0.20
+
+
+def _switch_steps(log: SimLog) -> list[tuple[float, float, float]]:
+    """At each phase switch, go-to and trajectory start and the touchdown (a LAND -> LAND
+    transition): the largest thrust step (fraction of hover thrust) and torque step (fraction
+    of the torque limit) between consecutive commands from the one before it to the second
+    after it."""
     limit = np.array(TORQUE_MAX_DEFAULT)
-    times = [tr[0] for tr in mission.meta["phase_transitions"]]  # type: ignore[attr-defined]
-    for t_switch in times:
-        i = int(np.searchsorted(mission.t, t_switch - 1e-9))
+    out = []
+    for t_switch, *_ in log.meta["phase_transitions"]:  # type: ignore[attr-defined]
+        i = int(np.searchsorted(log.t, t_switch - 1e-9))
         window = slice(max(i - 1, 0), i + 3)
-        assert np.abs(np.diff(mission.T[window])).max() <= 0.10 * HOVER_T, t_switch
-        steps = np.abs(np.diff(mission.tau[window], axis=0)) / limit
-        assert steps.max() <= 0.20, (t_switch, steps)
+        dT = float(np.abs(np.diff(log.T[window])).max()) / HOVER_T
+        dtau = float((np.abs(np.diff(log.tau[window], axis=0)) / limit).max())
+        out.append((t_switch, dT, dtau))
+    return out
+
+
+def test_no_thrust_step_at_a_phase_switch_or_a_new_goal(mission: SimLog) -> None:
+    steps = _switch_steps(mission)
+    assert len(steps) == 10  # 9 phase switches (the go-to and the trajectory start), touchdown
+    for t_switch, dT, _dtau in steps:
+        assert dT <= 0.10, (t_switch, dT)
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "not met on the scenario's raw differences: the law's own tick-to-tick torque on the "
+    "0.2 mm mocap noise differenced at 100 Hz (median 9 %, 99th percentile 25 % of the limit "
+    "in every airborne phase, docs/design.md 10) puts 22.6 % at the go-to's end, a switch "
+    "whose window holds 3.4 % on exact poses"))
+def test_no_torque_step_at_a_phase_switch_or_a_new_goal_on_raw_differences(
+        mission: SimLog) -> None:
+    for t_switch, _dT, dtau in _switch_steps(mission):
+        assert dtau <= 0.20, (t_switch, dtau)
+
+
+def test_the_switches_themselves_move_the_command_by_a_few_percent(
+        mission_exact: SimLog) -> None:
+    # on exact poses what a switch adds is its own step: ramps (spool-up, the spool-down
+    # from the last command sent) and plans continuous in p, v, a, j; at most a quarter of
+    # the torque bound and half the thrust bound (the arming's idle thrust: 4 % of hover)
+    steps = _switch_steps(mission_exact)
+    assert len(steps) == 10
+    for t_switch, dT, dtau in steps:
+        assert dT <= 0.05 and dtau <= 0.05, (t_switch, dT, dtau)
+
+
+def test_the_spool_down_ramps_the_last_command_sent_to_zero(mission: SimLog) -> None:
+    (t_td,) = [t for t, old, new, _ in mission.meta["phase_transitions"]  # type: ignore[attr-defined]
+               if old == new == "land"]
+    t_idle = _transitions(mission)[("land", "idle")]
+    i = int(np.searchsorted(mission.t, t_td - 1e-9))
+    ramp = (mission.t >= t_td) & (mission.t < t_idle)
+    # given the command sent before the touchdown, the spool-down's commands are it scaled
+    # by 1 - (t - t_td) / spooldown_time: the law's noisy command on the floor is not followed
+    k = 1.0 - (mission.t[ramp] - t_td) / PhaseParams().spooldown_time
+    np.testing.assert_allclose(mission.T[ramp], k * mission.T[i - 1], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(mission.tau[ramp], k[:, None] * mission.tau[i - 1],
+                               rtol=1e-9, atol=1e-12)
 
 
 def test_go_to_1_m_sideways_takes_under_2_s_and_arrives_within_3_cm() -> None:

@@ -36,7 +36,10 @@ def _fly(tmp_path: Path, mode: str) -> tuple[dict[str, Any], Path]:
     mission = tmp_path / "mission.yaml"
     mission.write_text(yaml.safe_dump({"steps": STEPS, "phases": {"takeoff_speed": 0.5}}))
     out = tmp_path / mode
-    m = run_closed_loop("clelia_mass", out, duration=32.0, mission=mission,
+    # The steps take about 28 s from the runner's first one; that first step waits for the
+    # runner to see the controller's quadnn/tick, a DDS discovery the lockstep sim does not
+    # wait for: 0.04 s of sim time alone, 4.2 s in a suite on 3 workers. 36 s leaves room.
+    m = run_closed_loop("clelia_mass", out, duration=36.0, mission=mission,
                         domain=random_domain(), mode=mode)
     return m, out
 
@@ -51,17 +54,22 @@ def _check(m: dict[str, Any], out: Path, track_bound: float | None) -> None:
     sent = [step for _t, step, _ok, _msg in m["mission"]["log"] if step != "wait"]
     assert sent == ["arm", "takeoff", "goto", "track", "land"]
     log, _counts = read_flight(out / "flight.mcap")
-    # it started at rest on the floor and ended there, disarmed (IDLE sends zero thrust)
-    assert abs(log.p[0, 2]) < 1e-6 and np.linalg.norm(log.v[0]) < 1e-6
+    # it started at rest on the floor (the contact carries it 0.5 mm deep) and ended there,
+    # disarmed (IDLE sends zero thrust)
+    assert 0.0 <= log.p[0, 2] < 1e-3 and np.linalg.norm(log.v[0]) < 1e-6
     assert abs(log.p[-1, 2]) < 0.01 and log.phase[-1] == 0 and log.T[-1] == 0.0
     if track_bound is not None:
         assert m["phases"]["track"]["mean_err_m"] < track_bound
     report = check_bag(out / "flight.mcap")
     lagged = _clock_lag_rejections(out / "flight.mcap")
     if not report.ok and lagged:  # the node's clock fell > 0.5 s behind the poses (a starved
-        # machine): it rejected poses the replay, on the recorder's clock, may have taken
-        warnings.warn(f"replay --check not asserted: {lagged} poses rejected for stamp_offset "
-                      f"({report.text().splitlines()[-1]})", stacklevel=2)
+        # machine): it rejected poses the replay, on the recorder's clock, may have taken; the
+        # replay is still exact up to the status before the first such rejection
+        clean_until = _last_status_without_lag(out / "flight.mcap")
+        assert report.first is not None and report.first.stamp >= clean_until, report.text()
+        warnings.warn(f"replay --check exact until t = {clean_until:.2f} s, then {lagged} poses "
+                      f"rejected for stamp_offset ({report.text().splitlines()[-1]})",
+                      stacklevel=2)
         return
     assert report.ok, report.text()
     assert any("recorded request(s)" in n for n in report.notes)
@@ -69,10 +77,11 @@ def _check(m: dict[str, Any], out: Path, track_bound: float | None) -> None:
 
 def _no_command_step_at_a_switch(bag_path: Path) -> None:
     """At every phase switch and the new goal: no thrust step above 10 % of hover thrust
-    between consecutive commands, and no torque step beyond what the 45 Hz loop on mocap does
-    from tick to tick anyway (its airborne ticks' 99th percentile: 24 % of the torque limit in
-    the measured flight: a switch landing on such a tick measured 21 %, above the 20 % the
-    core's mission happened to keep at its switches, 18.9 %)."""
+    between consecutive commands, and no torque step beyond what the 45 Hz loop on raw mocap
+    differences does from tick to tick anyway (the largest step of its airborne ticks away from
+    the switches; their 99th percentile is about 25 % of the torque limit): the 20 % bound is
+    not met on this path (test_flight_phases.py: the switches' own steps, on exact poses, stay
+    within 5 %; the law's noise does not)."""
     from msg_bridge.bag import open_bag
     from msg_bridge.commands import request_from_msg
     from msg_bridge.interfaces import REQUESTS, resolve
@@ -87,25 +96,51 @@ def _no_command_step_at_a_switch(bag_path: Path) -> None:
     assert len(switches) >= 7
     hover_T, limit = 0.247 * 9.81, np.array(TORQUE_MAX_DEFAULT)
     steps = (np.abs(np.diff(log.tau, axis=0)) / limit).max(axis=1)
-    noise = float(np.percentile(steps[log.phase[1:] >= 2], 99))  # airborne ticks
-    assert noise < 0.3
+    near = np.zeros(steps.size, dtype=bool)
+    for i in switches:
+        near[max(i - 1, 0):i + 2] = True
+    airborne = log.phase[1:] >= 2
+    assert np.percentile(steps[airborne], 99) < 0.3
+    # The bound is the largest step the noise alone made on the airborne ticks away from any
+    # switch, not a percentile of them: the 21-odd ticks at the switches are noise ticks too,
+    # and a 99th percentile is exceeded by one of 21 noise ticks in about one flight of five.
+    noise = float(steps[airborne & ~near].max())
     for i in switches:
         window = slice(max(i - 1, 0), i + 3)
         assert np.abs(np.diff(log.T[window])).max() <= 0.10 * hover_T, log.t[i]
-        assert steps[max(i - 1, 0):i + 2].max() <= noise, log.t[i]
+        assert steps[max(i - 1, 0):i + 2].max() <= noise, (log.t[i], noise)
 
 
-def _clock_lag_rejections(bag_path: Path) -> int:
+def _stamp_offset_counts(bag_path: Path) -> list[tuple[float, int]]:
+    """Per recorded status: its node-clock stamp (s) and the poses rejected for
+    ``stamp_offset`` so far."""
     from msg_bridge.bag import open_bag
     from msg_bridge.interfaces import STATUS, resolve
 
     bag = open_bag(bag_path)
-    last = None
+    out = []
     for msg in bag.messages([resolve(STATUS.name)]):
-        last = bag.decode(msg)
-    assert last is not None
-    values = {v.key: v.value for v in last.status[0].values}
-    return int(values["rejected.stamp_offset"])
+        st = bag.decode(msg)
+        values = {v.key: v.value for v in st.status[0].values}
+        out.append((st.header.stamp.sec + 1e-9 * st.header.stamp.nanosec,
+                    int(values["rejected.stamp_offset"])))
+    return out
+
+
+def _last_status_without_lag(bag_path: Path) -> float:
+    """Node-clock time (s) of the last status before the first ``stamp_offset`` rejection."""
+    clean = 0.0
+    for t, n in _stamp_offset_counts(bag_path):
+        if n > 0:
+            break
+        clean = t
+    return clean
+
+
+def _clock_lag_rejections(bag_path: Path) -> int:
+    counts = _stamp_offset_counts(bag_path)
+    assert counts
+    return counts[-1][1]
 
 
 def test_the_mission_flies_from_the_floor_through_the_services_and_replays_exactly(

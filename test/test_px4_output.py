@@ -9,6 +9,7 @@ processes against the wrench path (slow).
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -341,15 +342,15 @@ def test_the_arm_service_answers_the_stacks_refusal_before_the_commander_arms(tm
 @pytest.mark.parametrize(("profile", "output"), [(X500, "px4_rates"),
                                                  (BLADE_TT, "px4_thrust_torque")])
 def test_a_px4_output_flies_its_profile_within_10_percent_of_the_wrench_path(
-        tmp_path: Path, profile: Path, output: str) -> None:
+        tmp_path: Path, profile: Path, output: str,
+        wrench_reference: Callable[..., dict[str, Any]]) -> None:
     pytest.importorskip("rclpy")
     from ros_helpers_controller import random_domain
 
     from quadnn_ros.closed_loop import run_closed_loop
 
     kw = {"duration": 20.0, "ss_start": 10.0, "seed": 0}
-    ref = run_closed_loop("", tmp_path / "wrench", profile=profile, domain=random_domain(),
-                          **kw)
+    ref = wrench_reference(profile, **kw)  # flown once for both files
     px4 = run_closed_loop("", tmp_path / output, profile=profile, output=output,
                           domain=random_domain(), **kw)
     sim = px4["closed_loop"]["sim"]

@@ -409,10 +409,9 @@ def record_a_flight(tmp: Path, duration: float,
 def expected_counts(duration: float, commands: int, republished: int) -> dict[str, int]:
     frames = round(100 * duration) + 1
     ticks = round(RATE * duration)
-    # a clock at every frame and every tick (shared instants once), at the end, and any
-    # resent while waiting for a late command
-    instants = {round(k / 100.0, 9) for k in range(frames)}
-    instants |= {round(k / RATE, 9) for k in range(ticks)} | {duration}
+    # lockstep: a clock at every tick and at the end, and any resent while waiting for a
+    # late command (none at the frames between ticks)
+    instants = {round(k / RATE, 9) for k in range(ticks)} | {duration}
     return {bag_name(ifc.POSE): frames, bag_name(ifc.GROUND_TRUTH): ticks,
             bag_name(ifc.DISTURBANCE): ticks, bag_name(ifc.WRENCH): commands,
             ifc.CLOCK.name: len(instants) + republished}

@@ -5,6 +5,7 @@ flights; its own file so that pytest-xdist's loadfile spreads it)."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +20,8 @@ X500, CF21 = VEHICLES / "x500.yaml", VEHICLES / "crazyflie21.yaml"
 @pytest.mark.parametrize(("profile", "output"), [(X500, "mavlink_rates"),
                                                  (CF21, "crazyflie_rates")])
 def test_a_udp_output_flies_its_profile_in_the_ros_loop_within_10_percent_of_the_wrench_path(
-        tmp_path: Path, profile: Path, output: str) -> None:
+        tmp_path: Path, profile: Path, output: str,
+        wrench_reference: Callable[..., dict[str, Any]]) -> None:
     # controller node -> pymavlink / cflib over UDP -> the sim node's test double (input
     # mavlink / crazyflie), against the same profile on the wrench path
     from ros_helpers_controller import random_domain
@@ -27,8 +29,7 @@ def test_a_udp_output_flies_its_profile_in_the_ros_loop_within_10_percent_of_the
     from quadnn_ros.closed_loop import run_closed_loop
 
     kw: dict[str, Any] = {"duration": 20.0, "ss_start": 10.0, "seed": 0}
-    ref = run_closed_loop("", tmp_path / "wrench", profile=profile, domain=random_domain(),
-                          **kw)
+    ref = wrench_reference(profile, **kw)  # flown once for both files
     got = run_closed_loop("", tmp_path / output, profile=profile, output=output,
                           domain=random_domain(), **kw)
     sim = got["closed_loop"]["sim"]

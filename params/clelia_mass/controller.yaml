@@ -100,6 +100,7 @@
       psi_B: 2.0
       psi_eps1: 0.2
       psi_eps2: 0.001
+      max_disturbance: 0.0
     ia:
       k_I: 10.0
       k3: 0.01

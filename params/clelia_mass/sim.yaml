@@ -74,6 +74,14 @@
         rate_limit: 10.0
         rate: 1000.0
       floor: true
+      contact:
+        stiffness: 5000.0
+        damping: 70.0
+        friction: 0.5
+        slip_speed: 0.01
+        foot_radius: 0.1
+        angular_damping: 0.01
+        max_penetration: 0.01
       integrator_rate: 1000.0
     sim:
       duration: 60.0

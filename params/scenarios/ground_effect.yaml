@@ -12,6 +12,7 @@ airframe:
     enabled: true
   ground:
     enabled: true
+    form: bounded       # the paper's force (Sec. V-G reproduction), not the thrust-scaled one
   wind:
     enabled: false
   board:

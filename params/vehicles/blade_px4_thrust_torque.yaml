@@ -127,6 +127,7 @@
       psi_B: 2.0                             # m/s^2
       psi_eps1: 0.2                          # m/s^2
       psi_eps2: 0.001
+      max_disturbance: 0.0
     ia:
       k_I: 10.0                              # 1/s
       k3: 0.01                               # 1/s
@@ -169,6 +170,14 @@
       inertia: [0.0007, 0.0007, 0.0013]      # kg m^2
       gravity: 9.81                          # m/s^2
       floor: true
+      contact:
+        stiffness: 5000.0                    # N/m
+        damping: 70.0                        # N s/m
+        friction: 0.5
+        slip_speed: 0.01                     # m/s
+        foot_radius: 0.1                     # m
+        angular_damping: 0.01                # m s
+        max_penetration: 0.01                # m
       integrator_rate: 1000.0                # Hz
       rotors:
         arm_length: 0.1                      # m
@@ -186,7 +195,7 @@
         c_g: 0.0026                          # N m^2
         z0: 0.5                              # m
         p_z_min: 0.02                        # m
-        form: bounded
+        form: thrust_scaled
       board:
         enabled: false
         rate_damping: [0.09799999999999999, 0.0952, 0.0] # N m s

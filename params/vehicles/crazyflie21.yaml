@@ -130,6 +130,7 @@
       psi_B: 2.0                             # m/s^2
       psi_eps1: 0.2                          # m/s^2
       psi_eps2: 0.001
+      max_disturbance: 0.0
     ia:
       k_I: 10.0                              # 1/s
       k3: 0.01                               # 1/s
@@ -172,6 +173,14 @@
       inertia: [1.395e-05, 1.436e-05, 2.173e-05] # kg m^2
       gravity: 9.81                          # m/s^2
       floor: true
+      contact:
+        stiffness: 540.0                     # N/m
+        damping: 7.6                         # N s/m
+        friction: 0.5
+        slip_speed: 0.01                     # m/s
+        foot_radius: 0.046                   # m
+        angular_damping: 0.003               # m s
+        max_penetration: 0.01                # m
       integrator_rate: 1000.0                # Hz
       rotors:
         arm_length: 0.046                    # m
@@ -189,7 +198,7 @@
         c_g: 0.00028421052631578947          # N m^2
         z0: 0.5                              # m
         p_z_min: 0.02                        # m
-        form: bounded
+        form: thrust_scaled
       board:
         enabled: true
         rate_damping: [0.0019529999999999997, 0.00195296, 0.0] # N m s

@@ -131,6 +131,7 @@
       psi_B: 2.0                             # m/s^2
       psi_eps1: 0.2                          # m/s^2
       psi_eps2: 0.001
+      max_disturbance: 0.0
     ia:
       k_I: 10.0                              # 1/s
       k3: 0.01                               # 1/s
@@ -173,6 +174,14 @@
       inertia: [0.02166666666666667, 0.02166666666666667, 0.04000000000000001] # kg m^2
       gravity: 9.81                          # m/s^2
       floor: true
+      contact:
+        stiffness: 40000.0                   # N/m
+        damping: 560.0                       # N s/m
+        friction: 0.5
+        slip_speed: 0.01                     # m/s
+        foot_radius: 0.25                    # m
+        angular_damping: 0.033               # m s
+        max_penetration: 0.01                # m
       integrator_rate: 1000.0                # Hz
       rotors:
         arm_length: 0.24607315985291853      # m
@@ -190,7 +199,7 @@
         c_g: 0.021052631578947368            # N m^2
         z0: 0.5                              # m
         p_z_min: 0.02                        # m
-        form: bounded
+        form: thrust_scaled
       board:
         enabled: true
         rate_damping: [3.0333333333333337, 2.9466666666666677, 0.0] # N m s

@@ -3,6 +3,7 @@
 - :mod:`.params`: parameter sets (rigid body, rotors, aerodynamics, ground effect, wind);
 - :mod:`.rotors`: X-layout rotor positions and thrust allocation with clipping;
 - :mod:`.aero`, :mod:`.ground`, :mod:`.wind`: the disturbance models as functions of state;
+- :mod:`.contact`: the floor (stiffness, damping, friction);
 - :mod:`.model`: :class:`Airframe`, mapping ``(state, command, dt, rng)`` to the next state by RK4.
 
 Frames as in :mod:`quadnn_core`: inertial NED, body FRD.
@@ -14,6 +15,7 @@ from quadnn_core.airframe.model import Airframe, AirframeState, StepInfo
 from quadnn_core.airframe.params import (
     AeroParams,
     AirframeParams,
+    ContactParams,
     FlightBoardParams,
     GroundEffectParams,
     RotorParams,
@@ -39,6 +41,7 @@ __all__ = [
     "Airframe",
     "AirframeParams",
     "AirframeState",
+    "ContactParams",
     "FlightBoardParams",
     "GroundEffectParams",
     "RotorAllocation",

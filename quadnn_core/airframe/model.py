@@ -34,6 +34,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from quadnn_core.airframe.aero import aero_wrench
+from quadnn_core.airframe.contact import (
+    ContactConstants,
+    contact_wrench,
+    resting_depth,
+    starts_on_floor,
+)
 from quadnn_core.airframe.ground import ground_effect_z
 from quadnn_core.airframe.params import MAX_LAG_STEP_RATIO, AirframeParams, WindParams
 from quadnn_core.airframe.rotors import RotorAllocation, allocate
@@ -104,21 +110,25 @@ class StepInfo:
     Attributes
     ----------
     saturated : the allocation clipped at least one rotor to ``[0, thrust_max]``.
-    rotor_thrust : (4,) clipped rotor thrust command, N (the thrusts acting without motor lag;
-        with lag the actual thrusts approach it, see ``AirframeState.rotor_thrust``).
-    T : collective thrust of ``rotor_thrust``, N.
+    T_c : the clipped rotor thrust commands T_1..T_4, N (the thrusts acting without motor lag;
+        with lag the actual thrusts approach them, see ``AirframeState.rotor_thrust``).
+    T : collective thrust of ``T_c``, N.
     moment_map : (3, 4) rotor thrusts -> body torque (the allocation matrix's rows 1-3).
     """
 
     saturated: bool
-    rotor_thrust: FloatArray
+    T_c: tuple[float, float, float, float]
     T: float
     moment_map: FloatArray
 
     @property
+    def rotor_thrust(self) -> FloatArray:
+        """(4,) ``T_c`` as an array, N (made when asked: most steps never are)."""
+        return _frozen(np.array(self.T_c))
+
+    @property
     def tau(self) -> FloatArray:
-        """(3,) body torque of ``rotor_thrust``, N m (computed when asked: most steps never
-        are)."""
+        """(3,) body torque of ``T_c``, N m (computed when asked)."""
         return np.asarray(self.moment_map @ self.rotor_thrust)
 
 
@@ -148,7 +158,10 @@ class RhsConstants(NamedTuple):
     c_g: Any
     cg4: Any
     cg4_z0: Any
-    bounded: Any  # bounded (True) or printed ground-effect form
+    bounded: Any  # bounded or thrust-scaled (True), or printed ground-effect form
+    scaled: Any  # thrust-scaled ground effect (True): the bounded force times T / (m g)
+    inv_mg: Any  # 1 / (m g), 1/N
+    contact: ContactConstants  # the floor (zero without one)
 
 
 class RhsFlags(NamedTuple):
@@ -162,6 +175,8 @@ class RhsFlags(NamedTuple):
     ground: bool
     printed: bool  # some run uses the printed ground-effect form
     lag: bool
+    scaled: bool  # some run uses the thrust-scaled ground-effect form
+    contact: bool  # some run has a floor
 
 
 def rhs_constants(params: AirframeParams) -> tuple[RhsConstants, RhsFlags]:
@@ -187,9 +202,12 @@ def rhs_constants(params: AirframeParams) -> tuple[RhsConstants, RhsFlags]:
         # sum_i T_i (cA y_i^2 + cB x_i^2) = (cA + cB) a^2 T for the X layout
         (cA + cB) * a * a, 1.0 if w_on and wi.in_rotor_airspeed else 0.0,
         drag, rate, wi.signed_square, z0,
-        gr.p_z_min, gr.c_g, cg4, cg4 / (gr.z0 * gr.z0), gr.form == "bounded")
+        gr.p_z_min, gr.c_g, cg4, cg4 / (gr.z0 * gr.z0), gr.form != "printed",
+        gr.form == "thrust_scaled", 1.0 / (m * params.gravity) if params.gravity > 0.0 else 0.0,
+        ContactConstants.of(params))
     f = RhsFlags(ae.enabled, w_on, w_on and wi.in_rotor_airspeed, wi.signed_square, False,
-                 gr.enabled, gr.enabled and gr.form != "bounded", tc > 0.0)
+                 gr.enabled, gr.enabled and gr.form == "printed", tc > 0.0,
+                 gr.enabled and gr.form == "thrust_scaled", params.floor)
     return c, f
 
 
@@ -215,6 +233,8 @@ def make_rhs(c: RhsConstants, f: RhsFlags, ns: Ops = SCALAR) -> _Rhs:
     signed_all, signed_mixed, signed = f.signed_all, f.signed_mixed, c.signed
     ground_on, printed = f.ground, f.printed
     c_g, z0, h_min, cg4, cg4_z0, bounded = c.c_g, c.z0, c.h_min, c.cg4, c.cg4_z0, c.bounded
+    scaled_on, scaled, inv_mg = f.scaled, c.scaled, c.inv_mg
+    contact_on, cc = f.contact, c.contact
     where, mx, absf, any_, scalar = ns.where, ns.maximum, ns.abs, ns.any, ns.scalar
     zero = 0.0 * inv_m  # 0.0, or a row of zeros: every entry of the result has the same shape
 
@@ -279,7 +299,19 @@ def make_rhs(c: RhsConstants, f: RhsFlags, ns: Ops = SCALAR) -> _Rhs:
                     fg = where(bounded, cg4_z0 - inv, -(inv - c_g / (d * d)))
                 else:
                     fg = cg4_z0 - inv
+                if scaled_on:  # design.md 4: lift in proportion to the rotors' thrust
+                    fg = where(scaled, fg * (T * inv_mg), fg)
                 fz += where(inside, fg, 0.0)
+        if contact_on and (pz > 0.0 if scalar else any_(pz > 0.0)):
+            cfx, cfy, cfz, ct1, ct2, ct3 = contact_wrench(pz, vx, vy, vz, r20, r21, w1, w2, w3,
+                                                          cc, ns)
+            fx += cfx
+            fy += cfy
+            fz += cfz
+            # (not +=: on rows the torques are the input's arrays, shared by the RK4 stages)
+            tau1 = tau1 + ct1
+            tau2 = tau2 + ct2
+            tau3 = tau3 + ct3
         k = [
             vx, vy, vz,
             fx * inv_m, fy * inv_m, fz * inv_m,
@@ -376,11 +408,14 @@ def newton_orthonormalize(R: Comps, ns: Ops = SCALAR) -> tuple[list[Any], Any]:
     ], err
 
 
-def floor_contact(floor: Any, pz: Any, vz: Any, ns: Ops = SCALAR) -> tuple[Any, Any]:
-    """The floor at ``z = 0`` stops the vehicle and removes its downward speed (m, m/s)."""
-    contact = floor & (pz >= 0.0)
+def floor_contact(floor: Any, pz: Any, vz: Any, depth: Any, ns: Ops = SCALAR
+                  ) -> tuple[Any, Any]:
+    """The floor's backstop: a vehicle ``depth`` m (``contact.max_penetration``) below
+    ``z = 0`` stops there and loses its downward speed (m, m/s); the contact force of
+    :mod:`.contact` keeps it shallower."""
+    contact = floor & (pz >= depth)
     if contact if ns.scalar else ns.any(contact):
-        pz = ns.where(contact, 0.0, pz)
+        pz = ns.where(contact, depth, pz)
         vz = ns.where(contact & (vz > 0.0), 0.0, vz)
     return pz, vz
 
@@ -439,6 +474,9 @@ class Airframe:
         #: command (:meth:`_first_stage`).
         self._stage: tuple[AirframeState, Command, tuple[float, float, float, float], bool,
                            list[float], list[float], list[float]] | None = None
+        #: The last :meth:`step`'s ``(next_state, its integrator state)``: a step from that
+        #: state starts from these floats instead of unpacking its arrays again.
+        self._packed: tuple[AirframeState, list[float]] | None = None
         self._lag = p.rotors.time_constant > 0.0
         self._inv_tau = 1.0 / p.rotors.time_constant if self._lag else 0.0
         self._wind_on = p.wind.enabled
@@ -447,6 +485,7 @@ class Airframe:
         self._wind_c = WindConstants.of(p.wind)
         self._fan_window = (p.wind.fan_on, p.wind.fan_off)
         self._floor = p.floor
+        self._depth = p.contact.max_penetration
         self._moment_map = _frozen(self.allocation.matrix[1:4].copy())
 
     @property
@@ -469,15 +508,22 @@ class Airframe:
         identity), ``Omega0`` body rad/s (default zero). ``rotor_thrust0`` (4,) N is the initial
         motor state; it defaults to hover thrust ``m g / 4`` per rotor (it only matters with
         motor lag, or for :meth:`disturbance` before the first step). The first wind noise
-        sample is drawn at the first step.
+        sample is drawn at the first step. A ``p0`` on or below the floor (NED z >= 0) starts
+        at rest on it (:func:`~quadnn_core.airframe.contact.starts_on_floor`): at the
+        contact's resting depth, rotors stopped by default.
         """
         p = self.params
+        p0 = np.array(p0, dtype=np.float64).reshape(3)
+        on_floor = starts_on_floor(p, float(p0[2]))
+        if on_floor:
+            p0[2] = resting_depth(p)
         if rotor_thrust0 is None:
-            rotor_thrust0 = [min(p.hover_thrust / 4.0, p.rotors.thrust_max)] * 4
+            rotor_thrust0 = [0.0 if on_floor else min(p.hover_thrust / 4.0,
+                                                      p.rotors.thrust_max)] * 4
         v_w = p.wind.mean if p.wind.enabled else (0.0, 0.0, 0.0)
         return AirframeState(
             t=float(t0),
-            p=_frozen(np.array(p0, dtype=np.float64).reshape(3)),
+            p=_frozen(p0),
             v=_frozen(np.zeros(3) if v0 is None else np.array(v0, dtype=np.float64).reshape(3)),
             R=_frozen(np.eye(3) if R0 is None else np.array(R0, dtype=np.float64).reshape(3, 3)),
             Omega=_frozen(
@@ -502,6 +548,9 @@ class Airframe:
 
     def _pack(self, state: AirframeState) -> list[float]:
         """The integrator state (:func:`make_rhs`: the rotor thrusts only with motor lag)."""
+        packed = self._packed
+        if packed is not None and packed[0] is state:
+            return list(packed[1])
         y: list[float] = (
             state.p.tolist() + state.v.tolist() + state.R.ravel().tolist()
             + state.Omega.tolist() + state.v_w.tolist()
@@ -603,11 +652,12 @@ class Airframe:
             t_next_wind=t_next,
             rotor_thrust=ya[_TR:_N],
         )
+        self._packed = (nxt, y)
         s12 = T_c[0] + T_c[1]
         s34 = T_c[2] + T_c[3]
         info = StepInfo(
             saturated=saturated,
-            rotor_thrust=_frozen(np.array(T_c)),
+            T_c=T_c,
             T=s12 + s34,
             moment_map=self._moment_map,
         )
@@ -619,14 +669,14 @@ class Airframe:
         if err > _ORTHO_NEWTON_MAX:
             R = orthonormalize(np.array(y[_R:_W]).reshape(3, 3)).ravel().tolist()
         y[_R:_W] = R
-        if self._floor and y[_P + 2] >= 0.0:  # in contact: the kernel's floor
-            y[_P + 2], y[_V + 2] = floor_contact(True, y[_P + 2], y[_V + 2])
+        if self._floor and y[_P + 2] >= self._depth:  # the backstop (rarely reached)
+            y[_P + 2], y[_V + 2] = floor_contact(True, y[_P + 2], y[_V + 2], self._depth)
 
     def accelerations(self, state: AirframeState, cmd: Command) -> tuple[FloatArray, FloatArray]:
         """True ``(dv/dt (3,) NED m/s^2, dOmega/dt (3,) body rad/s^2)`` at ``state`` under ``cmd``.
 
         The rotor thrusts are the clipped allocation of ``cmd`` without motor lag, and the motor
-        state ``state.rotor_thrust`` with lag. The floor's contact force is not included.
+        state ``state.rotor_thrust`` with lag. The floor's contact force is included.
         """
         k = self.derivative(state, cmd)
         return np.array(k[_V:_R]), np.array(k[_W:_VW])
@@ -644,8 +694,8 @@ class Airframe:
     def disturbance(self, state: AirframeState) -> tuple[FloatArray, FloatArray]:
         """Disturbance ``(f_d (3,) NED N, tau_d (3,) body N m)`` at ``state``, eq. (5).
 
-        ``f_d = f_aero + f_w + f_g`` and ``tau_d = tau_aero`` with the rotor thrusts
-        ``state.rotor_thrust``; each term only if its model is enabled.
+        ``f_d = f_aero + f_w + f_g + f_floor`` and ``tau_d = tau_aero + tau_floor`` with the
+        rotor thrusts ``state.rotor_thrust``; each term only if its model is enabled.
         """
         p = self.params
         f = np.zeros(3)
@@ -662,5 +712,13 @@ class Airframe:
         if p.wind.enabled:
             f += wind_force(p.wind, v_w)
         if p.ground.enabled:
-            f[2] += ground_effect_z(p.ground, -float(state.p[2]))
+            f[2] += ground_effect_z(p.ground, -float(state.p[2]),
+                                    float(state.rotor_thrust.sum()) / p.hover_thrust)
+        if p.floor:
+            R, v, w = state.R, state.v, state.Omega
+            cw = contact_wrench(float(state.p[2]), float(v[0]), float(v[1]), float(v[2]),
+                                float(R[2, 0]), float(R[2, 1]), float(w[0]), float(w[1]),
+                                float(w[2]), ContactConstants.of(p))
+            f += np.array(cw[:3])
+            tau += np.array(cw[3:])
         return f, tau

@@ -8,6 +8,7 @@ inertial NED, body FRD, height above the floor ``p_z = -z``.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 from quadnn_core.config import ConfigError, param
@@ -65,7 +66,7 @@ class AeroParams:
     c_dy: float = param(0.01, unit="s/m", lo=0.0, doc="Induced drag coefficient, body y.")
 
 
-GROUND_FORMS = ("bounded", "printed")
+GROUND_FORMS = ("bounded", "printed", "thrust_scaled")
 
 
 @dataclass(frozen=True)
@@ -85,7 +86,8 @@ class GroundEffectParams:
     form: str = param(
         "bounded", choices=GROUND_FORMS,
         doc="'bounded': f_g = -c_g (1/(4 p_z^2) - 1/(4 z0^2)) e3, zero at z0; 'printed': the "
-            "paper's -(c_g/(4 p_z^2) - c_g/(z0 - p_z)^2) e3, which is singular at z0.",
+            "paper's -(c_g/(4 p_z^2) - c_g/(z0 - p_z)^2) e3, which is singular at z0; "
+            "'thrust_scaled': the bounded force times T / (m g) (no lift without thrust).",
     )
 
     def __post_init__(self) -> None:
@@ -93,6 +95,35 @@ class GroundEffectParams:
             raise ConfigError(
                 "", "ground.p_z_min", f"must be below ground.z0 = {self.z0} m, got {self.p_z_min}"
             )
+
+
+#: Largest ``dt x`` rate of a contact mode accepted (RK4's real-axis limit is 2.785).
+MAX_CONTACT_STEP_RATIO = 2.0
+
+
+@dataclass(frozen=True)
+class ContactParams:
+    """The floor at ``z = 0`` (NED): a stiff, damped, frictional contact (:mod:`.contact`).
+
+    Defaults: the Blade 200 QX (0.247 kg) resting 0.5 mm deep, critically damped; each
+    vehicle profile scales them (docs/design.md section 4).
+    """
+
+    stiffness: float = param(5000.0, unit="N/m", lo=0.0, lo_open=True,
+                             doc="Normal force per metre of penetration below z = 0.")
+    damping: float = param(70.0, unit="N s/m", lo=0.0,
+                           doc="Normal force per m/s of penetration rate (never pulling).")
+    friction: float = param(0.5, lo=0.0, doc="Coulomb friction coefficient mu (x/y and yaw).")
+    slip_speed: float = param(0.01, unit="m/s", lo=0.0, lo_open=True,
+                              doc="Friction is regularised below this sliding speed.")
+    foot_radius: float = param(0.1, unit="m", lo=0.0, lo_open=True,
+                               doc="Feet from the centre: tilt restoring and yaw friction arm.")
+    angular_damping: float = param(0.01, unit="m s", lo=0.0,
+                                   doc="Body-rate damping torque per N of normal force per "
+                                       "rad/s (roll, pitch).")
+    max_penetration: float = param(0.01, unit="m", lo=0.0, lo_open=True,
+                                   doc="Backstop: the vehicle is clamped at this depth and "
+                                       "its downward speed removed.")
 
 
 @dataclass(frozen=True)
@@ -184,8 +215,9 @@ class AirframeParams:
     wind: WindParams = dataclasses.field(default_factory=WindParams)
     board: FlightBoardParams = dataclasses.field(default_factory=FlightBoardParams)
     floor: bool = param(
-        True, doc="A floor at z = 0 (NED) that the vehicle cannot go through.",
+        True, doc="A floor at z = 0 (NED) with contact (the 'contact' parameters).",
     )
+    contact: ContactParams = dataclasses.field(default_factory=ContactParams)
     integrator_rate: float = param(
         1000.0, unit="Hz", lo=0.0, lo_open=True, doc="Rate of the fixed-step RK4 integrator.",
     )
@@ -209,6 +241,30 @@ class AirframeParams:
                 f"{tau_m} s is too short for RK4 at integrator_rate = {self.integrator_rate} Hz "
                 f"(need dt <= {MAX_LAG_STEP_RATIO} x time_constant)",
             )
+        if self.floor:
+            for name, rate in self.contact_rates().items():
+                if rate * self.dt > MAX_CONTACT_STEP_RATIO:
+                    raise ConfigError(
+                        "", f"contact.{name}",
+                        f"{getattr(self.contact, name)} makes a contact mode of {rate:.4g} 1/s, "
+                        f"too fast for RK4 at integrator_rate = {self.integrator_rate} Hz "
+                        f"(need rate x dt <= {MAX_CONTACT_STEP_RATIO})")
+
+    def contact_rates(self) -> dict[str, float]:
+        """The fastest rate (1/s) of each contact mode with the weight on the floor, by the
+        parameter that sets it: bounce ``sqrt(k/m)``, its damping ``c/m``, sliding ``mu g /
+        v_s``, tilt damping ``m g c_w / j``, yaw friction ``mu m g r_f^2 / (v_s j3)``."""
+        c = self.contact
+        mg = self.hover_thrust
+        j_min = min(self.inertia[0], self.inertia[1])
+        return {
+            "stiffness": math.sqrt(c.stiffness / self.mass),
+            "damping": c.damping / self.mass,
+            "slip_speed": max(c.friction * self.gravity / c.slip_speed,
+                              c.friction * mg * c.foot_radius ** 2
+                              / (c.slip_speed * self.inertia[2])),
+            "angular_damping": mg * c.angular_damping / j_min,
+        }
 
     @property
     def dt(self) -> float:

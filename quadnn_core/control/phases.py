@@ -20,7 +20,9 @@ for the reference and the phase's shaping of the law's command::
   continues through the floor; touchdown is detected from the estimate (height within
   ``touchdown_height`` of the floor, vertical speed below ``touchdown_speed`` and the reference
   ``touchdown_margin`` below it, for ``touchdown_time``: on the floor, not floating in ground
-  effect), then the command ramps to zero over ``spooldown_time`` -> IDLE.
+  effect), then the last command sent before it ramps to zero over ``spooldown_time`` ->
+  IDLE (the law's command is no longer followed: on the floor its tick-to-tick variation,
+  mocap noise differenced, would pass through the ramp).
 
 The adaptive law (and any integrator) integrates only while airborne: from lift-off (the
 estimate above ``liftoff_height``) to touchdown. Every transition is recorded with its reason.
@@ -157,6 +159,8 @@ class Commander:
     ref: Piecewise = field(default_factory=Piecewise)
     _done_at: float = math.inf  # end of the current segment or trajectory (HOVER then)
     _ramp: tuple[float, float, float] | None = None  # (t0, duration, from -> to: +1 / -1)
+    _sent: Command | None = None  # the newest command :meth:`shape` returned
+    _spool_from: Command | None = None  # the spool-down's start: the last command before it
     _touch_since: float | None = None
     _last: ReferenceSample | None = None
     #: the at-rest test's low-passed velocity (NED, m/s) and the time it refers to (s)
@@ -317,6 +321,7 @@ class Commander:
                 elif t - self._touch_since >= p.touchdown_time:
                     self.airborne = False
                     self._ramp = (t, p.spooldown_time, -1.0)
+                    self._spool_from = self._sent
                     self.transitions.append(PhaseTransition(
                         t, Phase.LAND, Phase.LAND,
                         f"touchdown at height {height:.3f} m: spooling down"))
@@ -356,18 +361,25 @@ class Commander:
         return Command(0.0, np.zeros(3))
 
     def shape(self, t: float, cmd: Command) -> Command:
-        """The law's command blended with the idle command while spooling up, or scaled to
-        zero while spooling down (linear in time: each tick's change is at most
-        ``1 / (ramp time x rate)`` of the difference)."""
-        if self._ramp is None:
-            return cmd
-        t0, dur, sign = self._ramp
-        lam = 1.0 if dur <= 0.0 else min(max((t - t0) / dur, 0.0), 1.0)
-        if sign > 0.0:
-            idle = self.params.idle_thrust * self.hover_thrust
-            return Command(idle + lam * (cmd.T - idle), lam * np.asarray(cmd.tau))
-        k = 1.0 - lam
-        return Command(k * cmd.T, k * np.asarray(cmd.tau))
+        """The law's command ``cmd`` blended with the idle command while spooling up; while
+        spooling down, the last command sent before touchdown scaled to zero (``cmd`` unused).
+        Both linear in time: each tick's change is at most ``1 / (ramp time x rate)`` of the
+        difference (the spool-down's, of the command it starts from)."""
+        out = cmd
+        if self._ramp is not None:
+            t0, dur, sign = self._ramp
+            lam = 1.0 if dur <= 0.0 else min(max((t - t0) / dur, 0.0), 1.0)
+            if sign > 0.0:
+                idle = self.params.idle_thrust * self.hover_thrust
+                out = Command(idle + lam * (cmd.T - idle), lam * np.asarray(cmd.tau))
+            else:
+                if self._spool_from is None:  # no command sent before: start from this one
+                    self._spool_from = cmd
+                k = 1.0 - lam
+                held = self._spool_from
+                out = Command(k * held.T, k * np.asarray(held.tau))
+        self._sent = out
+        return out
 
     def recover(self, t: float, state: VehicleState) -> None:
         """After a failsafe HOLD: hover where the vehicle is (the old plan is stale)."""
@@ -376,6 +388,7 @@ class Commander:
                                     State.rest(state.p, _yaw(state)), 1.0))
             self._done_at = math.inf
             self._ramp = None
+            self._spool_from = self._sent = None  # the failsafe's commands were sent since
             self.airborne = True
             if self.phase is not Phase.HOVER:
                 self._go(t, Phase.HOVER, "failsafe HOLD ended: hovering where the vehicle is")
@@ -390,6 +403,8 @@ class Commander:
             self.ref.add(t, Segment(State.rest(p, here.yaw), State.rest(p, here.yaw), 1.0))
         self.airborne = False
         self._ramp = None
+        self._spool_from = None
+        self._sent = None
         self._touch_since = None
         self._done_at = math.inf
         self._go(t, Phase.IDLE, reason)

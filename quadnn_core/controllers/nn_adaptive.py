@@ -88,7 +88,7 @@ def law_constants(cfg: NNControllerConfig, J: Sequence[float]) -> LawConstants:
 def adapt_constants(cfg: NNControllerConfig) -> AdaptConstants:
     """The constants of ``cfg``'s adaptive laws."""
     ac = cfg.adaptation
-    B = ac.theta_B
+    B = cfg.theta_bound()
     return AdaptConstants(ac.k1, B * B, projection_gain(B, ac.theta_eps1), ac.theta_eps2**2,
                           (B + ac.theta_eps1) ** 2, ac.k2, ac.psi_B**2,
                           projection_gain(ac.psi_B, ac.psi_eps1), ac.psi_eps2**2,
@@ -306,8 +306,8 @@ class NNAdaptiveController:
         self.state = self.initial_state()
         self.last = NNDiagnostics()
         self._norms2: list[float] | None = None  # squared row norms after the last integration
-        a = cfg.adaptation
-        self._bounds: Vec3 = (a.theta_B, a.theta_B, a.theta_B)
+        B = cfg.theta_bound()
+        self._bounds: Vec3 = (B, B, B)
         self._c = law_constants(cfg, self._J.tolist())
         self._k = adapt_constants(cfg)
 

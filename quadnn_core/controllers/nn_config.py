@@ -8,11 +8,13 @@ stability conditions of the paper's Theorem 1 and refuses gains that break one, 
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from quadnn_core.config import ConfigError, param
+from quadnn_core.controllers.rbf import CollinearRBF
 
 
 @dataclass(frozen=True)
@@ -115,6 +117,18 @@ class NetworkConfig:
         """Number of activations: ``n`` for the RBF network, 1 for the constant neuron."""
         return self.n if self.kind == "rbf" else 1
 
+    def activation_norm(self) -> float:
+        """``||W(0)||``, the activations' norm at ``nu = 0`` (1 for the constant neuron).
+
+        It scales the network's output: ``|theta_i^T W| <= ||theta_i|| ||W||``. Off the centre
+        line ``||W(nu)||`` falls by ``exp(-d^2 / sigma^2)`` for a distance ``d`` from it
+        (README, "The disturbance bound").
+        """
+        if self.kind != "rbf":
+            return 1.0
+        W = CollinearRBF(self.centre_direction(), self.n, self.sigma)(np.zeros(13))
+        return float(np.sqrt(W @ W))
+
     def centre_direction(self) -> np.ndarray:
         """The centre line ``c`` (13,) for ``nu = [R^T z_p, R^T z_v, p_z, v_Q, Omega]``."""
         return np.array(
@@ -142,6 +156,17 @@ class AdaptationConfig:
     psi_eps1: float = param(0.2, unit="m/s^2", lo=0.0, lo_open=True,
                             doc="projection boundary layer eps_1 for psi_hat")
     psi_eps2: float = param(1e-3, lo=0.0, lo_open=True, doc="projection eps_2 for psi_hat")
+    max_disturbance: float = param(
+        0.0, unit="m/s^2", lo=0.0,
+        doc="largest disturbance per axis the network must output; sets theta_B = "
+            "max_disturbance / ||W(0)||. 0: theta_B as given (the paper's)",
+    )
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.max_disturbance) and self.max_disturbance >= 0.0):
+            raise ConfigError("", "adaptation.max_disturbance",
+                              f"value {self.max_disturbance!r}: expected a finite number >= 0 "
+                              "m/s^2 (0 = use theta_B as given)")
 
 
 @dataclass(frozen=True)
@@ -152,6 +177,18 @@ class NNControllerConfig:
     gains: NNGains = dataclasses.field(default_factory=NNGains)
     network: NetworkConfig = dataclasses.field(default_factory=NetworkConfig)
     adaptation: AdaptationConfig = dataclasses.field(default_factory=AdaptationConfig)
+
+    def theta_bound(self) -> float:
+        """The projection bound ``B`` (per column of ``theta_hat``) the law flies.
+
+        ``adaptation.max_disturbance / network.activation_norm()`` when a disturbance bound is
+        set: the network then outputs ``max_disturbance`` per axis at ``nu = 0`` before the
+        projection acts (the hard cap is ``(B + eps_1) ||W||``). Otherwise ``theta_B``.
+        """
+        d_max = self.adaptation.max_disturbance
+        if d_max > 0.0:
+            return d_max / self.network.activation_norm()
+        return self.adaptation.theta_B
 
 
 def lyapunov_w1_matrix(g: NNGains) -> np.ndarray:

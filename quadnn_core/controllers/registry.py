@@ -80,7 +80,7 @@ def ia_config(params: Mapping[str, Any], *, source: str = "",
         network=dataclasses.replace(base.network, kind="constant"),
         adaptation=dataclasses.replace(
             base.adaptation, K_theta=ia.k_I, k1=ia.k3, theta_B=ia.B, theta_eps1=ia.eps1,
-            theta_eps2=ia.eps2,
+            theta_eps2=ia.eps2, max_disturbance=0.0,
         ),
     )
 

@@ -37,6 +37,7 @@ from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import NDArray
 
 from quadnn_core.airframe import Airframe
+from quadnn_core.airframe.contact import resting_depth, starts_on_floor
 from quadnn_core.airframe.model import (
     _ORTHO_NEWTON_MAX,
     RhsConstants,
@@ -184,6 +185,9 @@ def check_run(run: BatchRun, i: int = 0) -> None:
     if not isinstance(run.controller, NNControllerConfig):
         raise _unsupported(i, "controller", type(run.controller).__name__,
                            "only the NN controller family (nn, nn_off, ia) is batched")
+    if run.sim.estimator.kind != "differences":
+        raise _unsupported(i, "sim.estimator.kind", run.sim.estimator.kind,
+                           "the batch estimates by finite differences only")
     af = run.airframe
     if af.wind.enabled:
         ratio = af.wind.sample_time * af.integrator_rate
@@ -258,6 +262,7 @@ class _Params:
     law: LawConstants  # the NN law (tracking_errors, bracket_terms)
     ak: AdaptConstants  # its adaptive laws (theta_update, psi_update)
     floor: BoolArray
+    depth: FloatArray  # the floor's backstop depth (contact.max_penetration), m
     lag: BoolArray  # motor lag: the rotor thrusts are state
     thrust_max: FloatArray
     c1: FloatArray  # allocation 0.25 / a
@@ -309,6 +314,7 @@ class _State:
     sat: BoolArray  # (B,) a rotor clipped since the command was set (VehicleSession.saturated)
     T_app: FloatArray  # (B,) collective rotor thrust of the last step (StepInfo.T)
     n_clamped: IntArray  # (B,) ticks whose command the output guard clamped (no adaptation)
+    on_floor: BoolArray  # (B,) in floor contact (NED z > 0) after the last step
 
 
 def _build_params(runs: Sequence[BatchRun], h: float) -> tuple[_Params, RhsFlags]:
@@ -326,6 +332,7 @@ def _build_params(runs: Sequence[BatchRun], h: float) -> tuple[_Params, RhsFlags
         add["law"](law_constants(cfg, ctl._J.tolist()))
         add["ak"](adapt_constants(cfg))
         add["floor"](af.floor)
+        add["depth"](af.contact.max_penetration)
         add["lag"](rf.lag)
         a = af.rotors.arm_length / math.sqrt(2.0)
         add["thrust_max"](af.rotors.thrust_max)
@@ -415,7 +422,7 @@ def _post(P: _Params, y: FloatArray) -> None:
     y[6:15] = R
     for b, Q in zip(far, svd, strict=True):
         y[6:15, b] = Q
-    y[2], y[5] = floor_contact(P.floor, y[2], y[5], ROWS)
+    y[2], y[5] = floor_contact(P.floor, y[2], y[5], P.depth, ROWS)
 
 
 def simulate_batch(runs: Sequence[BatchRun], *, log_every: int = 1,
@@ -517,6 +524,9 @@ class _Batch:
             if af.wind.enabled:
                 y[18:21, b] = af.wind.mean
             y[21:25, b] = min(af.hover_thrust / 4.0, af.rotors.thrust_max)
+            if starts_on_floor(af, float(y[2, b])):
+                y[2, b] = resting_depth(af)
+                y[21:25, b] = 0.0
         self.S = _State(
             y=y, C=np.zeros((self.N, 3, nb)), mu=mu, xx=np.zeros((3, nb)),
             psi=np.zeros((3, nb)), wd=np.zeros((3, nb)), uw=np.zeros((3, nb)),
@@ -524,6 +534,7 @@ class _Batch:
             orig=np.arange(nb, dtype=np.intp), cT=np.zeros(nb), ctau=np.zeros((3, nb)),
             tb=np.zeros((3, nb)), sat=np.zeros(nb, dtype=bool), T_app=np.zeros(nb),
             n_clamped=np.zeros(nb, dtype=np.intp),
+            on_floor=P.floor & (y[2] > 0.0),
         )
         # randomness: VehicleSession spawns (wind, sensor) from the run's generator
         self.wind_rng: list[np.random.Generator] = []
@@ -579,7 +590,7 @@ class _Batch:
         self.rows = np.zeros(nb, dtype=np.intp)  # rows of each run (original index)
         self.status = [ExitStatus.COMPLETED] * nb
         self.message = [""] * nb
-        self.meta: list[dict[str, object]] = [{} for _ in range(nb)]
+        self.meta: list[dict[str, Any]] = [{"floor_contacts": []} for _ in range(nb)]
         self.names = [r.controller_name for r in runs]
         self.rerun: dict[int, str] = {}  # original index -> why simulate() flies it instead
         # caches of the held command's rotor thrusts and of the next step's first RK4 stage
@@ -882,6 +893,14 @@ class _Batch:
         else:  # the held thrusts (rows 21-25) stay
             S.y[:21] = yn
         _post(P, S.y)
+        on = P.floor & (S.y[2] > 0.0)
+        new = on & ~S.on_floor
+        if new.any():  # VehicleSession.contacts
+            if self.live is not None:
+                new &= self.t < self.live - TIME_TOL
+            for j in np.flatnonzero(new).tolist():
+                self.meta[int(S.orig[j])]["floor_contacts"].append((t_next, float(S.y[5, j])))
+        S.on_floor = on
         self.t_air = t_end
         self.t = t_next
 

@@ -127,6 +127,12 @@ class VehicleSession:
         self.pending: deque[PoseSample] = deque()
         self.saturated = False
         self.last_info: StepInfo | None = None
+        #: ``(t, v_z)`` of every first floor contact after a flight: the integrator step end
+        #: (s) at which the vehicle reached the floor (NED z > 0) and its vertical speed there
+        #: (m/s, NED: down positive)
+        self.contacts: list[tuple[float, float]] = []
+        self._floor = airframe.params.floor
+        self._on_floor = self._floor and float(initial_state.p[2]) > 0.0
 
     def set_board(self, board: FlightBoardParams) -> None:
         """Replace the flight board's loop from now on (a flight stack's test double switching
@@ -193,6 +199,11 @@ class VehicleSession:
             self.last_info = info
             self.saturated |= info.saturated
             self.t = t_next
+            if self._floor:
+                on = float(self.state.p[2]) > 0.0
+                if on and not self._on_floor:
+                    self.contacts.append((t_next, float(self.state.v[2])))
+                self._on_floor = on
             self._events_at_now()
 
     def set_command(self, cmd: Command) -> None:

@@ -163,7 +163,9 @@ def simulate(
     Returns
     -------
     SimLog with one row per controller update (the state logged is the true one) and the exit
-    status. ``meta`` holds the estimator's rejection counts on the mocap path.
+    status. ``meta`` holds the estimator's rejection counts on the mocap path and the
+    ``floor_contacts``: ``(t s, v_z m/s)`` of each touchdown (the integrator step that reached
+    the floor; a run that starts on the floor records its landings only).
     """
     if nominal is None:
         nominal = controller.model
@@ -287,6 +289,7 @@ def simulate(
                          "adaptation_skipped": loop.n_windup_skips,
                          "substituted_commands": loop.n_substituted}
     log.meta["first_fault_s"] = faults.first_time()
+    log.meta["floor_contacts"] = list(session.contacts)
     if runner is not None:
         log.meta["mission"] = {"done": runner.done, "failed": runner.failed,
                                "log": runner.log}

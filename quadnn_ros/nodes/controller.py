@@ -106,6 +106,13 @@ geometric law's singular set, an arithmetic error on a state near the float limi
 the same way instead of stopping the node. A non-finite disturbance estimate is not published
 (``guard.nonfinite_disturbance``).
 
+Spinning: with the ``wrench`` output ``main`` spins the node with
+:func:`quadnn_ros.waiting.spin_lean` (one rcl wait set of its subscriptions, timers and
+services; each wake takes what is queued): rclpy's executor rebuilds its wait set in Python
+over every entity and hands out one callback per call, which was half the node's CPU in the
+lockstep loop (``bench/bench_lockstep.py --profile``). A stack output spins on rclpy's
+executor (its arming handshake awaits the stack's futures).
+
 Load: the pose subscription is best-effort keep-last ``POSE_QUEUE_DEPTH`` (10), so a flood or a
 burst only ever queues 10 poses, and one callback takes what is queued (a cycle of rclpy's
 executor costs more than a pose). Each tick also takes the queued poses first, so it computes
@@ -140,6 +147,7 @@ from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.timer import Timer
 from sensor_msgs.msg import TimeReference
 from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
@@ -214,6 +222,7 @@ from quadnn_ros.ros_params import (
     unknown_overrides,
     usage_requested,
 )
+from quadnn_ros.waiting import spin_lean
 from quadnn_tools.params_files import read_yaml
 
 EXIT_BAD_CONFIG = 2
@@ -347,9 +356,11 @@ class ControllerNode(Node):
         self._srv_adapt = self.create_service(SetBool, "~/set_adaptation", self._on_set_adaptation)
         self._create_flight_interface(t, quiet_pub)
         self._timer = self.create_timer(1.0 / s.node.control_rate, self._on_timer)
-        # trigger pose: fires pose_wait after a tick fell due if no pose came (else cancelled)
-        self._fallback = self.create_timer(max(s.node.pose_wait, 1e-4), self._on_fallback)
-        self._fallback.cancel()
+        # trigger pose: fires pose_wait after a tick fell due if no pose came (else cancelled);
+        # it exists only with that trigger (a cancelled timer is still in every wait set)
+        self._fallback: Timer | None = None
+        if s.node.trigger == "pose":
+            self._fallback = self._make_fallback(s.node.pose_wait)
         self._status_timer = self.create_timer(STATUS_PERIOD, self._on_status)
         # Registered after every declaration, so they see only live changes.
         self.add_on_set_parameters_callback(self._validate_change)
@@ -368,6 +379,18 @@ class ControllerNode(Node):
         if output is not None:
             output.stop("node shutdown")
         super().destroy_node()
+
+    @property
+    def lean_spin(self) -> bool:
+        """Whether :func:`~quadnn_ros.waiting.spin_lean` can spin this node: with the
+        ``wrench`` output (no flight stack behind it). A stack output's link and arming
+        handshake run on rclpy's executor (its futures, its callback groups)."""
+        return self._output is self._si_record
+
+    def _make_fallback(self, pose_wait: float) -> Timer:
+        timer = self.create_timer(max(pose_wait, 1e-4), self._on_fallback)
+        timer.cancel()
+        return timer
 
     def _sim_time(self) -> bool:
         return bool(self.get_parameter("use_sim_time").value)
@@ -474,11 +497,15 @@ class ControllerNode(Node):
         self._log_events()
         if new.node.control_rate != old.node.control_rate:
             self._timer.timer_period_ns = round(1e9 / new.node.control_rate)
-        if new.node.pose_wait != old.node.pose_wait:
+        if new.node.pose_wait != old.node.pose_wait and self._fallback is not None:
             self._fallback.timer_period_ns = round(1e9 * max(new.node.pose_wait, 1e-4))
         if new.node.trigger != old.node.trigger:
             self._due = None
-            self._fallback.cancel()
+            if self._fallback is not None:
+                self.destroy_timer(self._fallback)
+                self._fallback = None
+            if new.node.trigger == "pose":
+                self._fallback = self._make_fallback(new.node.pose_wait)
         self.get_logger().info(f"parameters changed: {', '.join(sorted(names))}")
 
     # -- callbacks -----------------------------------------------------------------------------
@@ -493,7 +520,8 @@ class ControllerNode(Node):
         self._take_pose(msg)
         self._drain_poses(POSE_QUEUE_DEPTH - 1)
         if self._due is not None:
-            self._fallback.cancel()
+            if self._fallback is not None:
+                self._fallback.cancel()
             self._due = None
             self._run_tick(drain=False)  # the queue was just taken
 
@@ -551,12 +579,14 @@ class ControllerNode(Node):
         if self._settings.node.trigger == "pose":
             if self._due is None:
                 self._due = self._now()[1]
-                self._fallback.reset()
+                if self._fallback is not None:
+                    self._fallback.reset()
             return
         self._run_tick()
 
     def _on_fallback(self) -> None:
-        self._fallback.cancel()
+        if self._fallback is not None:
+            self._fallback.cancel()
         if self._due is not None:
             self._due = None
             self._run_tick()
@@ -856,7 +886,10 @@ def main(args: list[str] | None = None) -> int:
     node: ControllerNode | None = None
     try:
         node = ControllerNode(argv)
-        rclpy.spin(node)
+        if node.lean_spin:
+            spin_lean(node)
+        else:
+            rclpy.spin(node)
     except ConfigError as exc:
         print(one_line(exc), file=sys.stderr)
         return EXIT_BAD_CONFIG
@@ -870,3 +903,7 @@ def main(args: list[str] | None = None) -> int:
 
 
 __all__ = ["ControllerNode", "NodeConfig", "ReferenceSelect", "Settings", "main"]
+
+
+if __name__ == "__main__":
+    sys.exit(main())

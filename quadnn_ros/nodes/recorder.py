@@ -4,8 +4,9 @@ The file is what ``ros2 bag record -s mcap`` writes (docs/design.md section 7): 
 one schema per type with encoding ``ros2msg`` (the ``.msg`` text followed by its dependencies,
 each after a line of 80 ``=`` and ``MSG: pkg/Name``, in rosbag2's order), message encoding
 ``cdr``, channel metadata ``offered_qos_profiles``; zstd-compressed chunks. ``log_time`` is the
-receive time on the node clock (ns), ``publish_time`` the message's ``header.stamp`` (the
-receive time for types without a header). Subscriptions are raw: nothing is deserialised.
+receive time on the node clock (ns; to within :data:`RECEIVE_BATCH`, 5 ms wall),
+``publish_time`` the message's ``header.stamp`` (the receive time for types without a header).
+Subscriptions are raw: nothing is deserialised.
 
 Parameters (:class:`RecorderConfig`, all read-only; a wrong type, an out-of-range value or an
 unknown name, or a ``--params-file`` that sets nothing for this node, stops it with one line
@@ -21,10 +22,13 @@ mapping stored as the ``quadnn_run`` metadata record). SIGINT/SIGTERM stop the r
 queued messages are drained, then the summary is written and the file closed; a second signal
 skips the drain.
 
-Keeping up: a cycle of rclpy's executor costs several times a message's write, so each callback
-also takes what is already queued on its subscription (up to :data:`DRAIN_BATCH`; a recorder
-that falls behind catches up in batches), the subscriptions carry no QoS-event handlers, and the
-flush is checked after every batch as well as by a wall-clock timer (``bench/bench_recorder.py``
+Keeping up: a cycle of rclpy's executor costs several times a message's write, so once the gate
+is open and the parameters are stored the recording loop waits on the subscriptions alone
+(:class:`quadnn_ros.waiting.SubscriptionWaiter`) and takes what is queued on every one of them
+(up to :data:`DRAIN_BATCH` each; a recorder that falls behind catches up in batches), at most
+every :data:`RECEIVE_BATCH`; a full executor cycle serves the node's services every
+:data:`HOUSEKEEPING` s. The subscriptions carry no QoS-event handlers, and the flush is checked
+after every batch and at least every quarter ``flush_period`` (``bench/bench_recorder.py``
 measures the throughput and how far the file on disk is behind).
 
 QoS: each topic is subscribed with ``queue_depth`` and the reliability its publishers offer;
@@ -47,6 +51,7 @@ import json
 import signal
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
@@ -92,11 +97,18 @@ from quadnn_ros.ros_params import (
     read_config,
     unknown_overrides,
 )
+from quadnn_ros.waiting import SubscriptionWaiter, take
 
 NODE_NAME = RECORDER_NODE
 #: Messages one callback takes from its subscription's queue at most (the other topics and the
 #: flush wait that long: about 20 ms of writing).
 DRAIN_BATCH = 500
+#: Wall period of a full executor cycle once recording (the node's own services), s.
+HOUSEKEEPING = 0.1
+#: Once recording, the loop wakes at most this often (wall s) while a wake takes fewer than
+#: BUSY_BATCH messages: ``log_time`` is the receive time to within it.
+RECEIVE_BATCH = 0.005
+BUSY_BATCH = 50
 
 #: Topic -> type of every quadnn topic (the default ``topics``; relative names resolve in the
 #: recorder's namespace); other topics take their type from the graph once a publisher shows up.
@@ -226,6 +238,8 @@ class Recorder:
         self.parameters_stored: set[str] = set()
         self._wait_params = cfg.wait_for_parameters
         self._subs: dict[str, Any] = {}
+        self._topic_of: dict[int, str] = {}  # id(subscription) -> its topic
+        self._kinds: dict[str, tuple[str, bool]] = {}  # topic -> (type name, has a header)
         # no default QoS-event handlers: two waitables per topic in every executor cycle (the
         # QoS is taken from the publishers, so there is nothing incompatible to warn of)
         self._quiet = SubscriptionEventCallbacks(use_default_callbacks=False)
@@ -262,9 +276,11 @@ class Recorder:
         cls = message_class(type_name)
         stamped = has_header(cls)
         self.counts[topic] = 0
+        self._kinds[topic] = (type_name, stamped)
         self._subs[topic] = self.node.create_subscription(
             cls, topic, lambda data: self._on_message(topic, type_name, stamped, cls, data),
             self._qos(topic), raw=True, event_callbacks=self._quiet)
+        self._topic_of[id(self._subs[topic])] = topic
 
     def _subscribe_allowed(self) -> None:
         for topic in self._allowed:
@@ -349,6 +365,33 @@ class Recorder:
                 break
             self._write(topic, type_name, stamped, taken[0])
         self._flush_if_due()
+
+    @property
+    def steady(self) -> bool:
+        """Every topic subscribed (the gate open) and every parameter read stored: from here
+        on the recording loop takes the messages itself (:meth:`take_all`)."""
+        return not self._gate and not self.all_topics and len(self._subs) == len(
+            self.topics) and len(self.parameters_stored) == len(self._param_clients)
+
+    def subscriptions(self) -> list[Any]:
+        return list(self._subs.values())
+
+    def take_all(self, subs: Sequence[Any] | None = None) -> int:
+        """Take what is queued on every subscription (or on ``subs``: the ones a wait found
+        ready), up to DRAIN_BATCH each, then flush if due; returns how many were taken."""
+        n = 0
+        chosen = self._subs.values() if subs is None else subs
+        for sub in chosen:
+            topic = self._topic_of[id(sub)]
+            type_name, stamped = self._kinds[topic]
+            for _ in range(DRAIN_BATCH):
+                data = take(sub, raw=True)
+                if data is None:
+                    break
+                self._write(topic, type_name, stamped, data)
+                n += 1
+        self._flush_if_due()
+        return n
 
     def _write(self, topic: str, type_name: str, stamped: bool, data: bytes) -> None:
         log_time = self.node.get_clock().now().nanoseconds
@@ -445,18 +488,37 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         executor.add_node(node)
         node.get_logger().info(f"recording {len(rec.topics)} topics to {rec.output}")
-        while stop.count == 0:
+        # Start-up (the gate, the parameter reads) through the executor; then the loop waits
+        # on the subscriptions alone and takes everything queued at each wake (an executor
+        # cycle over the node's services and timers costs more than the messages it serves),
+        # with a full executor cycle every HOUSEKEEPING s (the node's services).
+        while stop.count == 0 and not rec.steady:
             executor.spin_once(timeout_sec=0.1)
+        waiter = SubscriptionWaiter(node.context, rec.subscriptions())
+        next_spin = time.monotonic() + HOUSEKEEPING
+        while stop.count == 0:
+            waiter.wait(rec.flush_period / 4.0 if rec.flush_period > 0.0 else HOUSEKEEPING)
+            woke = time.monotonic()
+            taken = rec.take_all(waiter.ready("subscription"))
+            if (now := time.monotonic()) >= next_spin:
+                next_spin = now + HOUSEKEEPING
+                executor.spin_once(timeout_sec=0.0)
+            # a light stream: what arrives meanwhile is taken together at the next wake (one
+            # wake per message was most of the recorder's CPU in the lockstep loop); a heavy
+            # one is taken without a pause
+            if taken < BUSY_BATCH and (pause := woke + RECEIVE_BATCH - time.monotonic()) > 0.0:
+                time.sleep(pause)
         # Drain what is queued already (bounded), unless told twice.
         deadline = time.monotonic() + 5.0
         idle_since = time.monotonic()
         while stop.count < 2 and (now := time.monotonic()) < deadline:
-            before = rec.received
-            executor.spin_once(timeout_sec=0.02)
-            if rec.received != before:
+            if rec.take_all():
                 idle_since = now
             elif now - idle_since > 0.1:
                 break
+            else:
+                waiter.wait(0.02)
+        waiter.close()
         total = sum(rec.counts.values())
         rec.close()
         node.get_logger().info(f"wrote {total} messages to {rec.output}")

@@ -14,10 +14,14 @@ Modes (``mode``):
 - ``lockstep`` (default): before ``t = 0`` the node waits for matched endpoints
   (``startup.*``) and lets discovery settle. Then, for each control tick
   ``t_k = k / sim.control_rate``, the session is advanced frame by frame to ``t_k`` (each
-  available frame is published, then a ``/clock`` at its time), the ground truth is
+  available frame is published; the clock stays at ``t_{k-1}``: one ``/clock`` per tick is
+  all a controller's timer needs, and each message wakes every peer), the ground truth is
   published and, ``frame_margin`` wall seconds after the last frame, ``/clock = t_k``; the
-  node then spins (at most ``command_timeout`` s of wall time, resending ``/clock = t_k`` every
-  ``clock_republish`` s, then it fails) until a command stamped ``>= t_k - 1e-6`` arrives,
+  node then waits on its command subscriptions alone (the wrench or the PX4 double's topics;
+  at most ``command_timeout`` s of wall time, resending ``/clock = t_k`` every
+  ``clock_republish`` s, then it fails; a full executor cycle serves its services once a
+  second; a UDP double's inputs are served by the executor throughout) until a command
+  stamped ``>= t_k - 1e-6`` arrives,
   holds it from ``t_k`` on and publishes ``d(t_k)``. The controller's first timer tick is
   ``t_1`` (an rclpy timer fires one period after its creation): until its first command the
   vehicle holds the hover thrust of the true airframe (zero thrust when it starts on the
@@ -121,6 +125,7 @@ from quadnn_ros.ros_params import (
     usage_requested,
 )
 from quadnn_ros.stack_doubles.px4 import Px4Double, Px4DoubleParams
+from quadnn_ros.waiting import SubscriptionWaiter, take
 
 NODE_NAME = SIM_NODE
 #: A command answers tick ``t_k`` when its stamp is at least ``t_k - STAMP_TOL`` (s): stamps
@@ -130,6 +135,8 @@ STAMP_TOL = 1e-6
 EXIT_OK, EXIT_PROTOCOL, EXIT_CONFIG, EXIT_NONFINITE, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 #: Wall period of ``sim/status``, s.
 STATUS_PERIOD = 0.5
+#: Lockstep: wall period of a full executor cycle (services); the commands are taken directly.
+SPIN_PERIOD = 1.0
 #: A name of ``vehicles``: a ROS name token.
 VEHICLE_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
 
@@ -375,6 +382,12 @@ class Vehicle:
         self.saturated_ticks = 0
         self.max_error = 0.0
 
+    def subscriptions(self) -> list[Any]:
+        """The vehicle's input subscriptions: its commands (the wrench, or every PX4 topic
+        the double takes) and the reference."""
+        cmds = [self.sub_cmd] if self.px4 is None else self.px4.subscriptions()
+        return [*cmds, self.sub_ref]
+
     @property
     def label(self) -> str:
         return f"vehicle {self.name}" if self.name else "the vehicle"
@@ -575,11 +588,21 @@ class SimNode:
         self.ticks = 0
         self.waits: list[float] = []
         self.clock_republishes = 0
+        self.margin_wait = 0.0  # lockstep: wall s spent in frame_margin waits
         self._last_frame_wall = -math.inf
         self.lag = Lag(cfg.max_lag)
         self.start_wall: float | None = None
         self._next_status = -math.inf
         self._stalled = False
+        # lockstep: the commands (wrench, or the PX4 double's topics) and references are
+        # waited for on their subscriptions alone and taken directly (an executor cycle over
+        # every entity of the node cost more than a tick's physics); a UDP double's socket is
+        # no subscription: with one the executor serves every input as before
+        self.waiter: SubscriptionWaiter | None = None
+        if not self.realtime and all(v.udp is None for v in self.vehicles):
+            self.waiter = SubscriptionWaiter(n.context, [s for v in self.vehicles
+                                                         for s in v.subscriptions()])
+        self._next_spin = -math.inf
 
     # -- parameters ----------------------------------------------------------------------------
 
@@ -619,9 +642,10 @@ class SimNode:
         self.pub_clock.publish(Clock(clock=time_msg(t)))
 
     def _run_to(self, t_end: float) -> None:
-        """Advance every session to ``t_end``, publishing each frame (then a ``/clock``) at
-        the time it becomes available; a frame available at ``t_end`` is published, its
-        clock is left to the caller."""
+        """Advance every session to ``t_end``, publishing each frame at the time it becomes
+        available (realtime: then a ``/clock`` at its time; lockstep sends its clock only at
+        the control ticks, which is all a controller's timer needs); a frame available at
+        ``t_end`` is published, its clock is left to the caller."""
         world = self.setup.node.topics.world_frame
         while True:
             t_next = min(min(s.pending[0].available_at if s.pending else math.inf,
@@ -636,7 +660,7 @@ class SimNode:
                     v.pub_pose.publish(pose_to_msg(f.stamp, f.p, f.R, frame_id=world))
                     self._last_frame_wall = time.monotonic()
                     published = True
-            if published and t_next < t_end - TIME_TOL:
+            if published and self.realtime and t_next < t_end - TIME_TOL:
                 self._publish_clock(t_next)
         for v in self.vehicles:
             v.session.advance_to(t_end)
@@ -759,8 +783,14 @@ class SimNode:
     def _frame_margin(self) -> None:
         """Spin until ``frame_margin`` wall seconds have passed since the last frame."""
         wake = self._last_frame_wall + self.setup.node.frame_margin
+        if (now := time.monotonic()) < wake:
+            self.margin_wait += wake - now
         while (now := time.monotonic()) < wake:
-            self.executor.spin_once(timeout_sec=wake - now)
+            if self.waiter is None:
+                self.executor.spin_once(timeout_sec=wake - now)
+            else:
+                self.waiter.wait(wake - now)
+                self._take_inputs(self.waiter.ready("subscription"))
 
     def _wait_commands(self, t: float) -> list[tuple[Vehicle, Command]]:
         """Spin until every vehicle has a command stamped ``>= t - STAMP_TOL``; returns them.
@@ -782,6 +812,11 @@ class SimNode:
         udp = [v for v in self.vehicles if v.udp is not None]
         for v in udp:
             v.udp.poll(t)  # type: ignore[union-attr]
+        if self.waiter is not None:
+            if t0 >= self._next_spin:  # the node's services, once a second
+                self._next_spin = t0 + SPIN_PERIOD
+                self.executor.spin_once(timeout_sec=0.0)
+            self._take_inputs(self.waiter.subs)
         while waiting := missing():
             first = all(v.commands_used == 0 for v in waiting)
             deadline = t0 + (cfg.startup.first_command_timeout if first
@@ -823,6 +858,10 @@ class SimNode:
                 self.clock_republishes += 1
                 resend = now + cfg.clock_republish
             wait = max(0.0, min(resend, deadline) - now)
+            if self.waiter is not None:
+                self.waiter.wait(wait)
+                self._take_inputs(self.waiter.ready("subscription"))
+                continue
             # a UDP double is no waitable of the executor: poll it every 2 ms
             self.executor.spin_once(timeout_sec=min(wait, 0.002) if udp else wait)
             for v in udp:
@@ -836,6 +875,12 @@ class SimNode:
             elif v.udp is not None and v.udp.stream_lost:  # the double's watchdog's command
                 out.append((v, v.udp.double.command(t)))
         return out
+
+    def _take_inputs(self, subs: list[Any]) -> None:
+        """Take what is queued on ``subs``, running their callbacks."""
+        for sub in subs:
+            while (msg := take(sub)) is not None:
+                sub.callback(msg)
 
     def run_lockstep(self) -> None:
         duration = self.setup.sim.duration
@@ -925,6 +970,7 @@ class SimNode:
             "saturation_time_s": total["saturated_ticks"] * self.ctrl_period,
             "command_wait_median_s": float(np.median(w)), "command_wait_max_s": float(w.max()),
             "clock_republishes": self.clock_republishes,
+            "frame_margin_wait_s": self.margin_wait,
             "commands_received": total["commands_received"],
             "commands_used": total["commands_used"],
             "unanswered_startup_ticks": total["unanswered_startup_ticks"],
@@ -1022,6 +1068,8 @@ def main(argv: list[str] | None = None) -> int:
         return code
     finally:
         if sim is not None:
+            if sim.waiter is not None:
+                sim.waiter.close()
             sim.executor.shutdown(timeout_sec=0.0)
             sim.node.destroy_node()
         rclpy.try_shutdown()

@@ -67,6 +67,10 @@ class Px4Link:
         self.setpoints = 0
         self.events: list[str] = []
 
+    def subscriptions(self) -> list[Any]:
+        """Every subscription of the double's ROS side (PX4's ``/fmu/in`` topics)."""
+        return [self.sub_mode, self.sub_rates, self.sub_thrust, self.sub_torque, self.sub_cmd]
+
     def _on_mode(self, msg: Any) -> None:
         self.double.heartbeat(self.vehicle.now(), px4_bridge.offboard_mode_of(msg))
         self.stream_lost = False
