@@ -24,6 +24,9 @@ PYTEST_ARGS ?=
 # pytest workers (pytest-xdist): one more than cores, since a worker whose test waits on its
 # ROS subprocesses (discovery, lockstep hand-offs) leaves its core idle; with one per core the
 # suite kept 1.5 of 2 cores busy. PYTEST_JOBS=0 runs the suite in this process.
+# --no-loadscope-reorder: the files go out in test/conftest.py's order (the longest first);
+# xdist's default sends the files with the most tests first, which left the two-test mission
+# file (70 s of flights) alone on one worker at the end.
 PYTEST_JOBS ?= $(shell echo $$(( $$(getconf _NPROCESSORS_ONLN 2>/dev/null || echo 1) + 1 )))
 
 .PHONY: venv test lint typecheck pytest run bench golden clean distclean
@@ -58,11 +61,12 @@ typecheck: $(STAMP) $(PX4_STAMP)
 	$(VENV_BIN)/mypy quadnn_core msg_bridge
 
 pytest: $(STAMP) $(PX4_STAMP)
-	$(VENV_BIN)/pytest -n $(PYTEST_JOBS) --dist loadfile $(PYTEST_ARGS)
+	$(VENV_BIN)/pytest -n $(PYTEST_JOBS) --dist loadfile --no-loadscope-reorder $(PYTEST_ARGS)
 
 run: $(STAMP) $(PX4_STAMP)
 	$(VENV_PY) -m quadnn_ros.closed_loop --scenario clelia_mass \
-	  --mission params/missions/clelia.yaml --duration 70 --out "$(OUT)" --vehicles $(VEHICLES)
+	  --mission params/missions/clelia.yaml --overlay params/profiles/kalman.yaml --duration 70 \
+	  --out "$(OUT)" --vehicles $(VEHICLES)
 
 # Re-record the golden bags of test/data (when a controller's behaviour changes on purpose).
 golden: $(STAMP) $(PX4_STAMP)

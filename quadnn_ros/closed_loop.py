@@ -227,15 +227,19 @@ def write_params_files(run: RunConfig, files: LoopFiles, *, controller: str, see
 
 
 def write_scenario_params(scenario: str, out: Path, *, controller: str = "nn",
-                          seed: int = 0) -> list[Path]:
+                          seed: int = 0, overlays: tuple[Path, ...] = ()) -> list[Path]:
     """``out/controller.yaml`` and ``out/sim.yaml``: complete params files that fly
-    ``scenario`` with the nodes started by hand (the README's commands)."""
-    run = resolve_run(load_scenario(scenario))
+    ``scenario`` (with ``overlays`` over it) with the nodes started by hand (the README's
+    commands)."""
+    run = resolve_run(load_scenario(scenario), overlays=overlays)
     ctrl, sim = node_params(run, controller=controller, seed=seed)
     out.mkdir(parents=True, exist_ok=True)
+    merged = "".join(f", {p}" for p in overlays)
+    flags = "".join(f" --overlay {p}" for p in overlays)
     head = (f"# {scenario}, controller {controller}, seed {seed}: {run.scenario.description}\n"
-            f"# (params/ merged with params/scenarios/{scenario}.yaml), written by\n"
-            f"#   python -m quadnn_ros.closed_loop --scenario {scenario} --write-params DIR\n")
+            f"# (params/ merged with params/scenarios/{scenario}.yaml{merged}), written by\n"
+            f"#   python -m quadnn_ros.closed_loop --scenario {scenario}{flags} "
+            f"--write-params DIR\n")
     paths = [out / "controller.yaml", out / "sim.yaml"]
     dump_params(paths[0], CONTROLLER_NODE, ctrl,
                 head + "# use_sim_time: the sim (lockstep or realtime) publishes /clock.\n")
@@ -394,7 +398,8 @@ def run_closed_loop(scenario: str, out_dir: Path | str, *, duration: float | Non
                     vehicles: int = 1, profile: Path | None = None,
                     output: str = "wrench",
                     controller_extra: dict[str, Any] | None = None,
-                    mission: Path | None = None) -> dict[str, Any]:
+                    mission: Path | None = None,
+                    overlays: tuple[Path, ...] = ()) -> dict[str, Any]:
     """Fly ``scenario`` through the ROS nodes; returns the metrics (also written).
 
     ``mode``: the sim's (``lockstep`` | ``realtime``); ``sim_extra``: more sim parameters
@@ -407,7 +412,8 @@ def run_closed_loop(scenario: str, out_dir: Path | str, *, duration: float | Non
     ignored). ``output``: the controller's output (:data:`quadnn_ros.outputs.OUTPUTS`); a PX4
     output flies against the sim's PX4 test double (``input: px4``, handed over armed in
     offboard), which needs ``profile``. ``controller_extra``: more controller parameters
-    (nested, applied last).
+    (nested, applied last). ``overlays``: params files over the scenario or profile, as
+    ``quadnn sim --overlay`` applies them (:func:`quadnn_tools.params_files.resolve_run`).
 
     Raises :class:`ConfigError` for bad input, :class:`LoopError` when the loop fails, and
     lets ``KeyboardInterrupt`` through after every child is gone.
@@ -417,18 +423,19 @@ def run_closed_loop(scenario: str, out_dir: Path | str, *, duration: float | Non
     overrides: dict[str, Any] = {} if duration is None else {"duration": float(duration)}
     if profile is not None:
         sc = profile_scenario(Path(profile))
-        base = resolve_run(sc, controller_file=Path(profile), sim_file=Path(profile))
+        base = resolve_run(sc, controller_file=Path(profile), sim_file=Path(profile),
+                           overlays=overlays)
     else:
         sc = load_scenario(scenario)
-        base = resolve_run(sc)
+        base = resolve_run(sc, overlays=overlays)
     if mission is not None:  # at rest on the floor below the scenario's start
         x, y, _z = base.sim.initial_position
         overrides.update(initial_position=[x, y, 0.0], initial_velocity=[0.0, 0.0, 0.0])
     if profile is not None:
         run = resolve_run(sc, controller_file=Path(profile), sim_file=Path(profile),
-                          sim_overrides=overrides)
+                          sim_overrides=overrides, overlays=overlays)
     else:
-        run = resolve_run(sc, sim_overrides=overrides)
+        run = resolve_run(sc, sim_overrides=overrides, overlays=overlays)
     sim_extra, controller_extra = dict(sim_extra or {}), dict(controller_extra or {})
     if output != "wrench":
         if profile is None:
@@ -585,6 +592,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="a controller parameter (dotted key, YAML value), e.g. "
                         "control_rate=100.0; repeatable")
+    p.add_argument("--overlay", type=Path, action="append", default=[], metavar="FILE",
+                   help="params file overlaid on the scenario or profile, setting only its keys "
+                        "(params/profiles/*.yaml); repeatable, applied in order")
     p.add_argument("--vehicles", type=int, default=1,
                    help="fly this many vehicles (uav1 ... uavN, seed + k) with one sim, each "
                         "with its own controller and recorder under /uavK")
@@ -617,7 +627,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.write_params is not None:
         try:
             for path in write_scenario_params(args.scenario, args.write_params,
-                                              controller=args.controller, seed=args.seed):
+                                              controller=args.controller, seed=args.seed,
+                                              overlays=tuple(args.overlay)):
                 print(path)
         except ConfigError as exc:
             print(f"closed_loop: error: {exc}", file=sys.stderr)
@@ -629,7 +640,8 @@ def main(argv: list[str] | None = None) -> int:
                             timeout=args.timeout, domain=args.domain,
                             frame_margin=args.frame_margin, mode=args.mode,
                             vehicles=args.vehicles, profile=args.profile, output=args.output,
-                            controller_extra=parse_sets(args.set), mission=args.mission)
+                            controller_extra=parse_sets(args.set), mission=args.mission,
+                            overlays=tuple(args.overlay))
     except ConfigError as exc:
         print(f"closed_loop: error: {exc}", file=sys.stderr)
         return 2

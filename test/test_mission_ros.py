@@ -1,7 +1,8 @@
 """A commanded flight through the real nodes over DDS (``make run``'s path, a shorter mission).
 
 The controller, sim, recorder and mission runner run as separate processes
-(:func:`quadnn_ros.closed_loop.run_closed_loop` with ``mission``): from rest on the floor the
+(:func:`quadnn_ros.closed_loop.run_closed_loop` with ``mission`` and ``make run``'s overlay,
+the Kalman estimator): from rest on the floor the
 runner arms, takes off, sends a go-to goal, starts the named Clelia trajectory, lands and the
 controller disarms on touchdown; the bag it leaves recomputes exactly (``replay --check``).
 """
@@ -28,6 +29,8 @@ STEPS = [{"do": "wait", "seconds": 0.5}, {"do": "arm"}, {"do": "wait", "seconds"
          {"do": "track", "trajectory": "clelia", "duration": 3.0},
          {"do": "land"}]
 FLIGHT = ["armed", "takeoff", "hover", "track", "land"]
+#: make run's estimator for a commanded flight
+KALMAN = Path(__file__).resolve().parents[1] / "params" / "profiles" / "kalman.yaml"
 
 
 def _fly(tmp_path: Path, mode: str) -> tuple[dict[str, Any], Path]:
@@ -40,7 +43,7 @@ def _fly(tmp_path: Path, mode: str) -> tuple[dict[str, Any], Path]:
     # runner to see the controller's quadnn/tick, a DDS discovery the lockstep sim does not
     # wait for: 0.04 s of sim time alone, 4.2 s in a suite on 3 workers. 36 s leaves room.
     m = run_closed_loop("clelia_mass", out, duration=36.0, mission=mission,
-                        domain=random_domain(), mode=mode)
+                        domain=random_domain(), mode=mode, overlays=(KALMAN,))
     return m, out
 
 
@@ -76,12 +79,10 @@ def _check(m: dict[str, Any], out: Path, track_bound: float | None) -> None:
 
 
 def _no_command_step_at_a_switch(bag_path: Path) -> None:
-    """At every phase switch and the new goal: no thrust step above 10 % of hover thrust
-    between consecutive commands, and no torque step beyond what the 45 Hz loop on raw mocap
-    differences does from tick to tick anyway (the largest step of its airborne ticks away from
-    the switches; their 99th percentile is about 25 % of the torque limit): the 20 % bound is
-    not met on this path (test_flight_phases.py: the switches' own steps, on exact poses, stay
-    within 5 %; the law's noise does not)."""
+    """At every phase switch and the new goal, and between any two consecutive commands from
+    the arming to the disarming: no thrust step above 10 % of hover thrust and no torque step
+    above 20 % of the torque limit (the filter's flight: on raw differences the law's own
+    tick-to-tick noise exceeds 20 %, test_flight_phases.py)."""
     from msg_bridge.bag import open_bag
     from msg_bridge.commands import request_from_msg
     from msg_bridge.interfaces import REQUESTS, resolve
@@ -95,20 +96,16 @@ def _no_command_step_at_a_switch(bag_path: Path) -> None:
     switches += [int(np.searchsorted(log.t, r.t)) for r in goals if r.action == "goto"]
     assert len(switches) >= 7
     hover_T, limit = 0.247 * 9.81, np.array(TORQUE_MAX_DEFAULT)
-    steps = (np.abs(np.diff(log.tau, axis=0)) / limit).max(axis=1)
-    near = np.zeros(steps.size, dtype=bool)
+    dT = np.abs(np.diff(log.T))
+    dtau = (np.abs(np.diff(log.tau, axis=0)) / limit).max(axis=1)
     for i in switches:
-        near[max(i - 1, 0):i + 2] = True
-    airborne = log.phase[1:] >= 2
-    assert np.percentile(steps[airborne], 99) < 0.3
-    # The bound is the largest step the noise alone made on the airborne ticks away from any
-    # switch, not a percentile of them: the 21-odd ticks at the switches are noise ticks too,
-    # and a 99th percentile is exceeded by one of 21 noise ticks in about one flight of five.
-    noise = float(steps[airborne & ~near].max())
-    for i in switches:
-        window = slice(max(i - 1, 0), i + 3)
-        assert np.abs(np.diff(log.T[window])).max() <= 0.10 * hover_T, log.t[i]
-        assert steps[max(i - 1, 0):i + 2].max() <= noise, (log.t[i], noise)
+        window = slice(max(i - 1, 0), i + 2)
+        assert dT[window].max() <= 0.10 * hover_T, (log.t[i], dT[window].max() / hover_T)
+        assert dtau[window].max() <= 0.20, (log.t[i], dtau[window].max())
+    flown = np.flatnonzero(log.phase > 0)
+    steps = slice(flown[0], flown[-1] + 1)  # from the first armed command to the disarming
+    assert dT[steps].max() <= 0.10 * hover_T and dtau[steps].max() <= 0.20, (
+        dT[steps].max() / hover_T, dtau[steps].max())
 
 
 def _stamp_offset_counts(bag_path: Path) -> list[tuple[float, int]]:

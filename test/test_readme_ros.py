@@ -58,6 +58,23 @@ def test_the_clelia_mass_params_files_are_the_resolved_scenario(tmp_path: Path) 
             "--write-params params/clelia_mass")
 
 
+def test_an_overlay_reaches_the_written_params_files_and_a_missing_one_is_named(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from quadnn_ros.closed_loop import main
+
+    kalman = REPO / "params" / "profiles" / "kalman.yaml"
+    assert main(["--scenario", "clelia_mass", "--overlay", str(kalman),
+                 "--write-params", str(tmp_path)]) == 0
+    ctrl = yaml.safe_load((tmp_path / "controller.yaml").read_text())
+    (params,) = ctrl.values()
+    assert params["ros__parameters"]["estimator"]["kind"] == "kalman"
+    assert f"--overlay {kalman}" in (tmp_path / "controller.yaml").read_text()
+    missing = tmp_path / "nope.yaml"
+    assert main(["--scenario", "clelia_mass", "--overlay", str(missing),
+                 "--write-params", str(tmp_path / "x")]) == 2
+    assert str(missing) in capsys.readouterr().err
+
+
 @pytest.mark.ros
 @pytest.mark.slow
 def test_the_readme_commands_fly_clelia_mass_for_30_s_in_real_time(tmp_path: Path) -> None:
