@@ -187,7 +187,10 @@ def test_the_mission_flies_every_phase_in_order(mission: SimLog) -> None:
                    ("track", "hover"), ("hover", "land"), ("land", "idle")]
 
 
-def test_take_off_reaches_1_m_within_3_cm_and_overshoots_at_most_3_cm(mission: SimLog) -> None:
+@pytest.mark.parametrize("which", ["mission", "mission_kalman"])
+def test_take_off_reaches_1_m_within_3_cm_and_overshoots_at_most_3_cm(
+        which: str, request: pytest.FixtureRequest) -> None:
+    mission: SimLog = request.getfixturevalue(which)
     tr = _transitions(mission)
     t, h, h_d = mission.t, -mission.p[:, 2], -mission.p_d[:, 2]
     end = tr[("takeoff", "hover")]
@@ -217,7 +220,10 @@ def test_landing_touches_down_slowly_without_a_bounce_and_disarms(
     assert -h.min() < 2e-3
 
 
-def test_the_weights_do_not_change_on_the_floor(mission: SimLog) -> None:
+@pytest.mark.parametrize("which", ["mission", "mission_kalman"])
+def test_the_weights_do_not_change_on_the_floor(which: str,
+                                               request: pytest.FixtureRequest) -> None:
+    mission: SimLog = request.getfixturevalue(which)
     tr = _transitions(mission)
     t, norms = mission.t, mission.theta_norms
     floor = (t > tr[("idle", "armed")]) & (t < tr[("armed", "takeoff")] + 0.3)
