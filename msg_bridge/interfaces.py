@@ -22,6 +22,7 @@ import itertools
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from fnmatch import fnmatchcase
+from typing import NamedTuple
 
 from quadnn_core.config import param
 from quadnn_core.control.settings import BODY_FRAME, NODE_NAME, WORLD_FRAME
@@ -155,31 +156,44 @@ STATUS = Topic("quadnn/status", "diagnostic_msgs/msg/DiagnosticArray", QoS(RELIA
                "the controller's diagnostics at 2 Hz")
 TICK = Topic("quadnn/tick", "sensor_msgs/msg/TimeReference", QoS(RELIABLE, 10),
              "at every command: header.stamp = the command's stamp, time_ref = stamp of the "
-             "newest pose it used, source = '<node> config <k> requests <n>' (k live changes, "
-             "n requests applied so far; quadnn replay --check)")
+             "newest pose it used, source = '<node> config <k> requests <n> poses <m>' (k live "
+             "changes, n requests applied, m poses taken so far; quadnn replay --check)")
 
 
-def tick_source(node: str, config: int, requests: int = 0, phase: str = "") -> str:
-    """``TimeReference.source`` of a tick: ``'<node> config <k> requests <n> phase <p>'``
-    (``phase`` only in a commanded flight)."""
+def tick_source(node: str, config: int, requests: int = 0, phase: str = "",
+                poses: int | None = None) -> str:
+    """``TimeReference.source`` of a tick: ``'<node> config <k> requests <n> [poses <m>]
+    [phase <p>]'`` (``poses``: the poses the node has taken from its subscription, so a
+    replay sees a pose its queue dropped; ``phase`` only in a commanded flight)."""
     head = f"{node} config {config} requests {requests}"
+    if poses is not None:
+        head = f"{head} poses {poses}"
     return f"{head} phase {phase}" if phase else head
 
 
-def parse_tick_source(text: str) -> tuple[int | None, int | None, str | None]:
-    """``(k live changes, n requests, phase)`` of a tick's source (None: not recorded; a bag
-    of an older node has ``'<node> config <k>'`` only)."""
+class TickSource(NamedTuple):
+    """What a tick's source counts (None: not recorded; older nodes wrote fewer fields)."""
+
+    config: int | None  # live parameter changes accepted
+    requests: int | None  # requests applied to the flight phases
+    phase: str | None
+    poses: int | None  # poses taken from the subscription
+
+
+def parse_tick_source(text: str) -> TickSource:
+    """The counts of a tick's source (a bag of an older node has ``'<node> config <k>'``
+    only, or no ``poses``)."""
     words = str(text).split()
     found: dict[str, str] = {}
     for key, value in itertools.pairwise(words):
-        if key in ("config", "requests", "phase"):
+        if key in ("config", "requests", "phase", "poses"):
             found.setdefault(key, value)
 
     def count(key: str) -> int | None:
         v = found.get(key, "")
         return int(v) if v.isdigit() else None
 
-    return count("config"), count("requests"), found.get("phase")
+    return TickSource(count("config"), count("requests"), found.get("phase"), count("poses"))
 
 
 GOAL = Topic("cmd/goal", "geometry_msgs/msg/PoseStamped", QoS(RELIABLE, 10),
@@ -427,6 +441,7 @@ __all__ = [
     "MavlinkParams",
     "OutputParams",
     "QoS",
+    "TickSource",
     "Topic",
     "TopicNames",
     "by_name",

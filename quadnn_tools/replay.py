@@ -26,8 +26,13 @@ mismatch. The report names the first differing message (its index on the topic, 
 field and both values) and counts all of them.
 
 Exactness: with ``/quadnn/tick`` the poses are exactly those the node used, in real time too,
-as long as the recorder received every pose the node did (the pose topic is best effort: a
-frame one of them lost shows up as a mismatch). Without it the rule is exact for lockstep bags
+as long as the recorder received every pose the node did and the node every pose the recorder
+did (the pose topic is best effort, and the node's queue keeps the newest 10: a starved node
+drops older ones). The tick's source counts the poses the node took (``poses M``), so the first
+tick whose poses differ in number from those fed is named in the report
+(:attr:`CheckReport.input_gap`): a mismatch from there on is the inputs', not the code's (a
+model-based estimator uses every pose, so one lost pose moves every later command a little).
+Without it the rule is exact for lockstep bags
 of latency-free mocap (the sim publishes every frame stamped up to a tick before the tick).
 The node's ticks that published nothing (before the first pose) are not in the bag and need not
 be: the node does not integrate across them (:class:`~quadnn_core.control.loop.ControlLoop`).
@@ -273,6 +278,9 @@ class CheckReport:
     first: Mismatch | None = None
     max_abs_diff: dict[str, float] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    #: stamp (s) of the first tick at which the node had taken a different number of poses than
+    #: the bag holds up to that tick (None: the same at every tick, or not counted in the bag)
+    input_gap: float | None = None
 
     @property
     def ok(self) -> bool:
@@ -368,15 +376,16 @@ def check_bag(path: Path | str, *, overrides: Mapping[str, Any] | None = None,
         report.notes.append(f"applying {len(events)} recorded parameter change(s) of {fqn}")
     loop = ControlLoop.from_settings(settings)
     # which poses each tick had: the node's /quadnn/tick (exact), else their stamps (lockstep)
-    # per tick, in the node's order: (stamp ns, newest pose stamp ns, live changes accepted)
-    ticks: list[tuple[int, int, int | None, int | None]] = []
+    # per tick, in the node's order: (stamp ns, newest pose stamp ns, live changes accepted,
+    # requests applied, poses taken)
+    ticks: list[tuple[int, int, int | None, int | None, int | None]] = []
     if bag.counts().get(topics.tick, 0):
         for m in bag.messages([topics.tick]):
             tick = bag.decode(m)
             ref = tick.time_ref
-            version, n_req, _phase = parse_tick_source(tick.source)
+            src = parse_tick_source(tick.source)
             ticks.append((m.publish_time, int(ref.sec) * 1_000_000_000 + int(ref.nanosec),
-                          version, n_req))
+                          src.config, src.requests, src.poses))
         ticks.sort(key=lambda x: x[0])  # stable: ticks sharing a stamp keep the node's order
     else:
         report.notes.append(f"note: no {topics.tick} in the bag: each tick is taken to have "
@@ -388,7 +397,8 @@ def check_bag(path: Path | str, *, overrides: Mapping[str, Any] | None = None,
     if not (len(ticks) == len(wrenches)
             and all(tk[0] == wm.publish_time for tk, wm in zip(ticks, wrenches, strict=True))):
         by_stamp = {tk[0]: tk for tk in ticks}
-        ticks = [by_stamp.get(wm.publish_time, (wm.publish_time, wm.publish_time, None, None))
+        ticks = [by_stamp.get(wm.publish_time,
+                              (wm.publish_time, wm.publish_time, None, None, None))
                  for wm in wrenches]
     names = {"block": set(block_names()), "structural": structural_names(),
              "estimator": set(estimator_names())}
@@ -419,7 +429,7 @@ def check_bag(path: Path | str, *, overrides: Mapping[str, Any] | None = None,
     # recorded change is applied before the first tick that counts it), else by stamp
     base: int | None = None
     applied = 0
-    for wm, (_t, upto, version, n_req) in zip(wrenches, ticks, strict=True):
+    for wm, (_t, upto, version, n_req, n_poses) in zip(wrenches, ticks, strict=True):
         t_ns = wm.publish_time
         if base is None and version is not None:  # changes before the bag's first tick
             early = sum(1 for e in events if e[0] < t_ns)
@@ -445,6 +455,14 @@ def check_bag(path: Path | str, *, overrides: Mapping[str, Any] | None = None,
         feed(upto, t_ns)
         t_prev = max(t_prev, t_ns)
         t = t_ns * 1e-9  # the node's own expression for its clock
+        if n_poses is not None and n_poses != j and report.input_gap is None:
+            report.input_gap = t
+            report.notes.append(
+                f"note: at the tick of {t:.9f} s the node had taken {n_poses} poses and the bag "
+                f"holds {j} up to the newest it used: "
+                + ("the node dropped some (its keep-last queue overflowed while it was starved)"
+                   if n_poses < j else "the recorder lost some")
+                + "; commands from there on are recomputed from other inputs than the node's")
         out: TickOutput | None = loop.tick(t)
         recorded = _fields(bag.decode(wm))
         recomputed = (math.nan,) * 6 if out is None else _fields(wrench_to_msg(t, out.command))

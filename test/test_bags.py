@@ -234,9 +234,11 @@ def test_a_missing_or_foreign_file_is_refused(content: bytes | None, expected: s
 
 
 def _rewrite(src_path: Path, dst: Path, *, drop: tuple[str, ...] = (),
-             edit: Callable[[Any, Any], bytes | None] | None = None) -> None:
-    """``src_path`` rewritten without the topics ``drop`` (metadata kept); ``edit(bag, m)``
-    may return new bytes for a message (None: unchanged)."""
+             edit: Callable[[Any, Any], bytes | None] | None = None,
+             skip: Callable[[Any], bool] = lambda m: False) -> None:
+    """``src_path`` rewritten without the topics ``drop`` and the messages ``skip(m)`` is true
+    for (metadata kept); ``edit(bag, m)`` may return new bytes for a message (None:
+    unchanged)."""
     from mcap.writer import Writer
 
     from msg_bridge.bag import open_bag
@@ -249,7 +251,7 @@ def _rewrite(src_path: Path, dst: Path, *, drop: tuple[str, ...] = (),
             w.add_metadata(name, meta)
         ids: dict[str, int] = {}
         for m in src.messages():
-            if m.topic in drop:
+            if m.topic in drop or skip(m):
                 continue
             if m.topic not in ids:
                 ch = next(c for c in src.channels.values() if c.topic == m.topic)
@@ -493,6 +495,21 @@ def test_a_live_gain_change_mid_flight_is_recorded_and_replayed_exactly(tmp_path
     stale = check_bag(tmp_path / "flight.mcap", params_file=params)
     t_set = float(answer["t"])
     assert not stale.ok and stale.first is not None and stale.first.stamp >= t_set, stale.text()
+    assert report.input_gap is None  # the node's tick counts the poses the bag holds
+    # ... and a copy of the bag that lost one pose names the first tick whose poses the node
+    # had and the bag does not
+    poses = list(open_bag(tmp_path / "flight.mcap").messages([bag_name(ifc.POSE)]))
+    lost = poses[len(poses) // 2]
+    _rewrite(tmp_path / "flight.mcap", tmp_path / "lost.mcap",
+             skip=lambda m: m.topic == lost.topic and m.index == lost.index)
+    gap = check_bag(tmp_path / "lost.mcap")
+    ticks = [m.publish_time for m in open_bag(tmp_path / "lost.mcap").messages(
+        [bag_name(ifc.TICK)])]
+    first_after = min(t for t in ticks if t >= lost.publish_time) * 1e-9
+    assert gap.input_gap == pytest.approx(first_after, abs=1e-9), gap.text()
+    assert any("the recorder lost some" in n for n in gap.notes), gap.notes
+    assert gap.ok or (gap.first is not None and gap.first.stamp >= gap.input_gap), gap.text()
+
 
 
 @pytest.mark.ros

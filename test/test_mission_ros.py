@@ -64,6 +64,14 @@ def _check(m: dict[str, Any], out: Path, track_bound: float | None) -> None:
     if track_bound is not None:
         assert m["phases"]["track"]["mean_err_m"] < track_bound
     report = check_bag(out / "flight.mcap")
+    if not report.ok and report.input_gap is not None:  # a starved node dropped poses from
+        # its keep-last queue (or the recorder lost some): the inputs differ from that tick on,
+        # and the filter uses every pose; the replay is exact up to there
+        assert report.first is not None and report.first.stamp >= report.input_gap, report.text()
+        warnings.warn(f"replay --check exact until t = {report.input_gap:.2f} s, where the "
+                      f"node's poses and the bag's differ ({report.text().splitlines()[-1]})",
+                      stacklevel=2)
+        return
     lagged = _clock_lag_rejections(out / "flight.mcap")
     if not report.ok and lagged:  # the node's clock fell > 0.5 s behind the poses (a starved
         # machine): it rejected poses the replay, on the recorder's clock, may have taken; the

@@ -78,9 +78,11 @@ def test_a_request_record_round_trips_exactly() -> None:
     assert goto.index is None and goto.args["goal"] == [0.1, 0.2, -0.3] and not goto.ok
 
 
-def test_the_tick_source_counts_changes_and_requests_and_names_the_phase() -> None:
+def test_the_tick_source_counts_changes_requests_and_poses_and_names_the_phase() -> None:
     src = ifc.tick_source(ifc.CONTROLLER_NODE, 3, 7, "track")
-    assert ifc.parse_tick_source(src) == (3, 7, "track")
-    assert ifc.parse_tick_source(ifc.tick_source(ifc.CONTROLLER_NODE, 0)) == (0, 0, None)
+    assert ifc.parse_tick_source(src) == (3, 7, "track", None)
+    assert ifc.parse_tick_source(ifc.tick_source(ifc.CONTROLLER_NODE, 0)) == (0, 0, None, None)
+    counted = ifc.parse_tick_source(ifc.tick_source(ifc.CONTROLLER_NODE, 1, 2, "hover", 905))
+    assert counted == ifc.TickSource(config=1, requests=2, phase="hover", poses=905)
     # a bag of an older node
-    assert ifc.parse_tick_source(f"{ifc.CONTROLLER_NODE} config 2") == (2, None, None)
+    assert ifc.parse_tick_source(f"{ifc.CONTROLLER_NODE} config 2") == (2, None, None, None)

@@ -349,7 +349,8 @@ class ControllerNode(Node):
         self._n_requests = 0  # requests applied to the flight phases (counted on quadnn/tick)
         self._tick_phase = ""  # the phase the tick source names
         self._n_refused_inputs = 0  # malformed goals and trajectories
-        self._tick_msg = TimeReference(source=tick_source(NODE_NAME, 0))
+        self._tick_msg = TimeReference()
+        self._n_poses = 0  # poses taken from the subscription (counted on quadnn/tick)
         self._wrench_out = 0.0  # wall time the last wrench publish returned
         self._newest_pose_stamp: Any = None  # header.stamp (Time) of the newest accepted pose
         self._srv_reset = self.create_service(Trigger, "~/reset", self._on_reset)
@@ -490,7 +491,6 @@ class ControllerNode(Node):
         old, new = self._settings, self.load_settings()
         self._settings = new
         self._config_version += 1
-        self._update_tick_source()
         self._loop.reconfigure(new, names, block_names=self._block_names,
                                structural=self._structural,
                                estimator_names=self._estimator_names)
@@ -537,6 +537,7 @@ class ControllerNode(Node):
 
     def _take_pose(self, msg: PoseStamped) -> None:
         wall = time.perf_counter()
+        self._n_poses += 1
         now = self._now()[1]
         stamp, p, q = pose_from_msg(msg, ned=self._settings.node.mocap_is_ned)
         outcome = self._loop.on_pose(now, stamp, p, q, msg.header.frame_id)
@@ -621,13 +622,14 @@ class ControllerNode(Node):
             msg = vector_to_msg(out.t, out.d_hat)
             msg.header.stamp = stamp
             self._pub_dist.publish(msg)
-        if out.phase is not None and out.phase.value != self._tick_phase:
+        if out.phase is not None:
             self._tick_phase = out.phase.value
-            self._update_tick_source()
         if self._newest_pose_stamp is not None:
             tick = self._tick_msg
             tick.header.stamp = stamp
             tick.time_ref = self._newest_pose_stamp
+            tick.source = tick_source(NODE_NAME, self._config_version, self._n_requests,
+                                      self._tick_phase, self._n_poses)
             self._pub_tick.publish(tick)
 
     def _on_status(self) -> None:
@@ -707,10 +709,6 @@ class ControllerNode(Node):
         self._sub_trajectory = self.create_subscription(
             MultiDOFJointTrajectory, t.trajectory, self._on_trajectory, profile(TRAJECTORY))
 
-    def _update_tick_source(self) -> None:
-        self._tick_msg.source = tick_source(NODE_NAME, self._config_version, self._n_requests,
-                                            self._tick_phase)
-
     def request(self, action: str, **args: Any) -> Reply:
         """Apply a request now, at the node clock, on the newest poses (taken first), and
         record it with the stamp of the newest pose taken: ``quadnn replay --check`` feeds the
@@ -722,7 +720,6 @@ class ControllerNode(Node):
         self._record(self._n_requests if commanded else None, t, action, args, reply)
         if commanded:
             self._n_requests += 1
-            self._update_tick_source()
         self._log_events()
         return reply
 

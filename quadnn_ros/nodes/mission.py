@@ -87,7 +87,7 @@ class MissionNode:
         self.timer = node.create_timer(POLL_PERIOD, self._poll)
 
     def _on_tick(self, msg: TimeReference) -> None:
-        _k, n, phase = parse_tick_source(msg.source)
+        _k, n, phase, _poses = parse_tick_source(msg.source)
         if n is None or phase is None:
             return
         if self.base is None:
