@@ -38,7 +38,7 @@ import enum
 import math
 from collections import deque
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -46,7 +46,8 @@ from numpy.typing import NDArray
 from quadnn_core.config import param
 from quadnn_core.controllers.base import Controller
 from quadnn_core.controllers.nn_config import NNGains, VehicleModel
-from quadnn_core.so3 import expm_so3, yaw_of
+from quadnn_core.ops import SCALAR, Comps, Ops
+from quadnn_core.so3 import expm_c, matmul_c, yaw_of
 from quadnn_core.types import Command
 
 FloatArray = NDArray[np.float64]
@@ -140,8 +141,22 @@ class AttitudePrediction(NamedTuple):
     tau: FloatArray
 
 
-def propagate_attitude(R: FloatArray, Omega: FloatArray, tau: FloatArray, dt: float,
-                       inertia: Vec3, board_damping: Vec3) -> tuple[FloatArray, FloatArray]:
+def rate_response(D: Any, j: Any, h: Any, ns: Ops = SCALAR) -> tuple[Any, Any]:
+    """How a body rate under the board's damping ``D`` (N m s) on inertia ``j`` (kg m^2)
+    evolves over ``h`` s: ``(exp(-a h), (1 - exp(-a h)) / a)`` with ``a = D / j`` (1/s), its
+    decay and the integral of that decay (``(1, h)`` where ``D = 0``); floats or rows."""
+    a = D / j
+    if ns.scalar:
+        if a > 0.0:
+            return math.exp(-a * h), -math.expm1(-a * h) / a
+        return 1.0, h
+    pos = a > 0.0
+    return (ns.where(pos, ns.exp(-a * h), 1.0),
+            ns.where(pos, -ns.expm1(-a * h) / ns.where(pos, a, 1.0), h))
+
+
+def propagate_attitude_c(R: Comps, Omega: Comps, tau: Comps, dt: Any, inertia: Comps,
+                         board_damping: Comps, ns: Ops = SCALAR) -> tuple[list[Any], list[Any]]:
     """Rotational state after ``dt`` s under a held torque and the board's rate damping.
 
     ``J dOmega/dt = tau - D Omega - Omega x J Omega`` (eq. (5) with the board's
@@ -150,6 +165,71 @@ def propagate_attitude(R: FloatArray, Omega: FloatArray, tau: FloatArray, dt: fl
     rate ``D_i / j_i``, or a ramp where ``D_i = 0``), and ``R`` advances by the exponential
     map of the exact per-axis angle increment. A rotation about one principal axis is
     therefore integrated exactly for any sub-step.
+
+    Components, floats (one run) or rows (:mod:`quadnn_core.ops`): ``R`` 9 (row-major, body
+    FRD -> NED), ``Omega`` 3 (rad/s, FRD), ``tau`` 3 (N m, FRD), ``inertia`` diag(J) 3
+    (kg m^2), ``board_damping`` D 3 (N m s; zeros: no board); ``dt`` s, where ``dt <= 0``
+    (or NaN) leaves the state exactly as it is. Returns ``(R, Omega)`` at the end.
+    """
+    live: Any = None  # rows: each row's number of sub-steps
+    full = 0  # sub-steps every row takes
+    if ns.scalar:
+        if not dt > 0.0:
+            return list(R), list(Omega)
+        n = min(MAX_SUBSTEPS, max(1, math.ceil(dt / MAX_SUBSTEP - 1e-9)))
+        h = dt / n
+    else:
+        live = np.where(dt > 0.0, np.clip(np.ceil(dt / MAX_SUBSTEP - 1e-9), 1.0,
+                                          MAX_SUBSTEPS), 0.0)
+        n = int(live.max(initial=0.0))
+        full = int(live.min(initial=MAX_SUBSTEPS))
+        h = dt / np.maximum(live, 1.0)
+    j = inertia
+    D = board_damping
+    t0, t1, t2 = tau
+    resp = [rate_response(D[i], j[i], h, ns) for i in range(3)]
+    damped = [D[i] > 0.0 for i in range(3)]
+    # per axis: all runs damped (1), none (0), or some (-1: both forms, then where)
+    form = [1 if ns.all(d) else 0 if not ns.any(d) else -1 for d in damped]
+    o = list(Omega)
+    Rk = list(R)
+    where = ns.where
+    for k in range(n):
+        o0, o1, o2 = o
+        # eq. (5): Omega x J Omega, held over the sub-step
+        acc = (t0 - (o1 * j[2] * o2 - o2 * j[1] * o1), t1 - (o2 * j[0] * o0 - o0 * j[2] * o2),
+               t2 - (o0 * j[1] * o1 - o1 * j[0] * o0))
+        phi = [0.0, 0.0, 0.0]
+        o_new = [0.0, 0.0, 0.0]
+        for i in range(3):
+            decay, gain = resp[i]
+            if form[i]:  # damped somewhere: the rate the held torque settles to
+                Di = D[i] if form[i] > 0 else where(damped[i], D[i], 1.0)
+                o_ss = acc[i] / Di
+                phi[i] = o_ss * h + (o[i] - o_ss) * gain
+                o_new[i] = o_ss + (o[i] - o_ss) * decay
+            if form[i] < 1:  # undamped somewhere: a ramp
+                a_i = acc[i] / j[i]
+                phi_r = o[i] * h + 0.5 * a_i * h * h
+                o_r = o[i] + a_i * h
+                if form[i] == 0:
+                    phi[i], o_new[i] = phi_r, o_r
+                else:
+                    phi[i] = where(damped[i], phi[i], phi_r)
+                    o_new[i] = where(damped[i], o_new[i], o_r)
+        R_new = matmul_c(Rk, expm_c(phi[0], phi[1], phi[2], ns))
+        if live is None or k < full:
+            Rk, o = R_new, o_new
+        else:  # rows with fewer sub-steps are done
+            on = k < live
+            Rk = [where(on, a, b) for a, b in zip(R_new, Rk, strict=True)]
+            o = [where(on, a, b) for a, b in zip(o_new, o, strict=True)]
+    return Rk, o
+
+
+def propagate_attitude(R: FloatArray, Omega: FloatArray, tau: FloatArray, dt: float,
+                       inertia: Vec3, board_damping: Vec3) -> tuple[FloatArray, FloatArray]:
+    """:func:`propagate_attitude_c` on one rotational state.
 
     Parameters
     ----------
@@ -166,33 +246,10 @@ def propagate_attitude(R: FloatArray, Omega: FloatArray, tau: FloatArray, dt: fl
     """
     if not dt > 0.0:
         return R.copy(), Omega.copy()
-    n = min(MAX_SUBSTEPS, max(1, math.ceil(dt / MAX_SUBSTEP - 1e-9)))
-    h = dt / n
-    j = inertia
-    t0, t1, t2 = (float(x) for x in tau)
-    o = [float(x) for x in Omega]
-    rates = [board_damping[i] / j[i] for i in range(3)]
-    decay = [math.exp(-a * h) for a in rates]
-    # (1 - e^{-a h}) / a, the integral of e^{-a s} over a sub-step (h where a = 0)
-    gain = [-math.expm1(-a * h) / a if a > 0.0 else h for a in rates]
-    Rk = np.array(R, dtype=np.float64)
-    for _ in range(n):
-        o0, o1, o2 = o
-        # eq. (5): Omega x J Omega, held over the sub-step
-        acc = (t0 - (o1 * j[2] * o2 - o2 * j[1] * o1), t1 - (o2 * j[0] * o0 - o0 * j[2] * o2),
-               t2 - (o0 * j[1] * o1 - o1 * j[0] * o0))
-        phi = [0.0, 0.0, 0.0]
-        for i in range(3):
-            if rates[i] > 0.0:
-                o_ss = acc[i] / board_damping[i]  # the rate the held torque settles to
-                phi[i] = o_ss * h + (o[i] - o_ss) * gain[i]
-                o[i] = o_ss + (o[i] - o_ss) * decay[i]
-            else:
-                a_i = acc[i] / j[i]
-                phi[i] = o[i] * h + 0.5 * a_i * h * h
-                o[i] = o[i] + a_i * h
-        Rk = Rk @ expm_so3(np.array(phi))
-    return Rk, np.array(o)
+    Rk, o = propagate_attitude_c(np.asarray(R, dtype=np.float64).ravel().tolist(),
+                                 [float(x) for x in Omega], [float(x) for x in tau], float(dt),
+                                 inertia, board_damping)
+    return np.array(Rk).reshape(3, 3), np.array(o)
 
 
 def level_hold_torque(R: FloatArray, Omega: FloatArray, yaw: float, k_R: float,

@@ -33,7 +33,9 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
@@ -44,14 +46,14 @@ from quadnn_core.estimation import (
     EstimatorState,
     PoseEstimator,
 )
-from quadnn_core.failsafe import Vec3, propagate_attitude
-from quadnn_core.so3 import logm_so3
+from quadnn_core.failsafe import Vec3, propagate_attitude_c, rate_response
+from quadnn_core.ops import SCALAR, Comps, Ops
+from quadnn_core.so3 import logm_any, matmul_c
 from quadnn_core.types import Command, FloatArray, VehicleState
 
 #: Variances a (re)started filter begins with: velocity (m/s)^2, disturbance (m/s^2)^2, body
 #: rate (rad/s)^2 and its disturbance (rad/s^2)^2.
 V_VAR0, D_VAR0, W_VAR0, B_VAR0 = 1.0, 25.0, 1.0, 100.0
-_E3 = np.array([0.0, 0.0, 1.0])
 
 
 @dataclass(frozen=True)
@@ -63,40 +65,323 @@ class KalmanModel:
     inertia: Vec3  # diag(J), kg m^2
     board_damping: Vec3  # D, N m s (zeros: no board damping)
 
+    @staticmethod
+    def for_controller(controller: Any) -> KalmanModel:
+        """The model a law believes (its ``model`` and ``board_damping``), as its failsafe's."""
+        m = controller.model
+        return KalmanModel(m.mass, m.gravity, m.inertia, controller.board_damping)
 
-def _q_translation(tau: float, q_a: float, q_d: float) -> FloatArray:
-    """Process noise of [p, v, d] over ``tau`` s (white accel ``q_a``, random-walk ``q_d``)."""
-    t2, t3 = tau * tau, tau * tau * tau
-    return np.array([
-        [q_a * t3 / 3 + q_d * t3 * t2 / 20, q_a * t2 / 2 + q_d * t2 * t2 / 8, q_d * t3 / 6],
-        [q_a * t2 / 2 + q_d * t2 * t2 / 8, q_a * tau + q_d * t3 / 3, q_d * t2 / 2],
-        [q_d * t3 / 6, q_d * t2 / 2, q_d * tau],
-    ])
 
+class KalmanConstants(NamedTuple):
+    """:class:`EstimatorParams` and :class:`KalmanModel` as the kernels take them (floats or
+    rows): variances in SI units squared, spectral densities of the process noises."""
+
+    mass: Any  # kg
+    gravity: Any  # m/s^2
+    inertia: tuple[Any, Any, Any]  # kg m^2
+    damping: tuple[Any, Any, Any]  # N m s
+    latency: Any  # s
+    r_p: Any  # position noise variance, m^2
+    jitter2: Any  # stamp jitter variance, s^2
+    r_att: Any  # variance of the difference of two attitudes, rad^2
+    q_a: Any  # white acceleration, (m/s^2)^2 / Hz
+    q_d: Any  # disturbance random walk, (m/s^3)^2 / Hz
+    q_w: Any  # white angular acceleration, (rad/s^2)^2 / Hz
+    q_b: Any  # angular disturbance random walk, (rad/s^3)^2 / Hz
+
+    @staticmethod
+    def of(p: EstimatorParams, m: KalmanModel) -> KalmanConstants:
+        return KalmanConstants(
+            m.mass, m.gravity, tuple(m.inertia), tuple(m.board_damping),  # type: ignore[arg-type]
+            p.latency, p.position_noise ** 2, p.stamp_jitter ** 2,
+            2.0 * math.radians(p.attitude_noise) ** 2, p.accel_noise ** 2,
+            p.disturbance_noise ** 2, p.angular_accel_noise ** 2,
+            p.angular_disturbance_noise ** 2)
+
+
+class KalmanState(NamedTuple):
+    """Both filters at capture time ``t`` (s; NaN: not started), floats or rows.
+
+    ``x`` 9: p (m), v (m/s), d (m/s^2), NED, axis by axis; ``P`` 6: their covariance shared by
+    the axes, upper triangle ``[pp, pv, pd, vv, vd, dd]``; ``w`` 6: Omega (rad/s), b
+    (rad/s^2), FRD; ``Pw`` 9: per body axis ``[ww, wb, bb]``; ``R`` 9: attitude body FRD ->
+    NED, row-major.
+    """
+
+    t: Any
+    x: list[Any]
+    P: list[Any]
+    w: list[Any]
+    Pw: list[Any]
+    R: list[Any]
+
+    @staticmethod
+    def idle() -> KalmanState:
+        """A filter that has not started (one run)."""
+        eye = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+        return KalmanState(math.nan, [0.0] * 9, [1.0, 0.0, 0.0, 1.0, 0.0, 1.0], [0.0] * 6,
+                           [1.0, 0.0, 1.0] * 3, eye)
+
+
+class HeldCommands(Protocol):
+    """The commands a filter has seen, oldest first (one run's, or every run's as rows)."""
+
+    def entries(self) -> Iterable[tuple[float, Any, Any, Any]]:
+        """``(t s, T N, tau (3) N m, kept)``: sent at ``t`` and held until the next;
+        ``kept`` says for which runs (rows) the entry is one of theirs."""
+        ...
+
+    def prune(self, t: Any, m: Any) -> None:
+        """Drop, for the runs ``m``, the entries before the one in force at ``t`` (s)."""
+        ...
+
+
+class SentCommands:
+    """One run's :class:`HeldCommands`: a deque of ``(t, T, tau, True)``."""
+
+    def __init__(self) -> None:
+        self.q: deque[tuple[float, float, tuple[float, float, float], bool]] = deque()
+
+    def __len__(self) -> int:
+        return len(self.q)
+
+    def append(self, t: float, T: float, tau: tuple[float, float, float]) -> None:
+        self.q.append((t, T, tau, True))
+
+    def clear(self) -> None:
+        self.q.clear()
+
+    def entries(self) -> Iterable[tuple[float, Any, Any, Any]]:
+        return self.q
+
+    def prune(self, t: Any, m: Any) -> None:
+        q = self.q
+        if m:
+            while len(q) > 1 and q[1][0] <= t:
+                q.popleft()
+
+
+# -- the kernels (floats for one run, rows for a batch: quadnn_core.ops) ---------------------
+
+def _select(c: Any, a: Comps, b: Comps, ns: Ops) -> list[Any]:
+    """``a`` where ``c``, else ``b``, component by component."""
+    where = ns.where
+    return [where(c, u, v) for u, v in zip(a, b, strict=True)]
+
+
+def _select_state(c: Any, a: KalmanState, b: KalmanState, ns: Ops) -> KalmanState:
+    return KalmanState(ns.where(c, a.t, b.t), *(_select(c, u, v, ns) for u, v in
+                                                 zip(a[1:], b[1:], strict=True)))
+
+
+def position_variance(k: KalmanConstants, v: Comps) -> Any:
+    """Position measurement variance per axis, m^2: the noise plus the stamp jitter's
+    isotropic share ``(jitter |v|)^2 / 3`` at the velocity ``v`` (m/s, NED)."""
+    return k.r_p + k.jitter2 * (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]) / 3.0
+
+
+def predict_mean(k: KalmanConstants, x: Comps, w: Comps, R: Comps, T: Any, tau: Comps, h: Any,
+                 ns: Ops = SCALAR) -> tuple[list[Any], list[Any], list[Any]]:
+    """Means ``(x, w, R)`` of both filters after ``h`` s under the held command ``(T, tau)``;
+    ``h = 0`` changes nothing."""
+    c = T / k.mass
+    # eq. (1): v' = g e3 - (T / m) R e3 + d
+    acc = (x[6] - c * R[2], x[7] - c * R[5], (k.gravity - c * R[8]) + x[8])
+    hh = 0.5 * h * h
+    j = k.inertia
+    R2, Om = propagate_attitude_c(R, w[0:3], [tau[i] + j[i] * w[3 + i] for i in range(3)], h,
+                                  j, k.damping, ns)
+    return ([x[0] + h * x[3] + hh * acc[0], x[1] + h * x[4] + hh * acc[1],
+             x[2] + h * x[5] + hh * acc[2], x[3] + h * acc[0], x[4] + h * acc[1],
+             x[5] + h * acc[2], x[6], x[7], x[8]], [*Om, w[3], w[4], w[5]], R2)
+
+
+def predict_covariance(k: KalmanConstants, P: Comps, Pw: Comps, h: Any, ns: Ops = SCALAR
+                       ) -> tuple[list[Any], list[Any]]:
+    """Covariances after ``h`` s: ``F P F^T + Q`` of both filters (``h = 0``: unchanged)."""
+    a, b, c, e, f, i = P
+    hh = 0.5 * h * h
+    # F = [[1, h, h^2/2], [0, 1, h], [0, 0, 1]]: rows of F P, then of F P F^T
+    r00, r01, r02 = a + h * b + hh * c, b + h * e + hh * f, c + h * f + hh * i
+    r11, r12 = e + h * f, f + h * i
+    t2, t3 = h * h, h * h * h
+    q_a, q_d = k.q_a, k.q_d
+    # process noise of [p, v, d] (white acceleration q_a, random-walk disturbance q_d)
+    out = [r00 + h * r01 + hh * r02 + (q_a * t3 / 3 + q_d * t3 * t2 / 20),
+           r01 + h * r02 + (q_a * t2 / 2 + q_d * t2 * t2 / 8), r02 + q_d * t3 / 6,
+           r11 + h * r12 + (q_a * h + q_d * t3 / 3), r12 + q_d * t2 / 2, i + q_d * h]
+    q_w, q_b = k.q_w, k.q_b
+    out_w = []
+    for ax in range(3):
+        # Omega' = -a Omega + b: F = [[e^{-a h}, (1 - e^{-a h}) / a], [0, 1]]
+        decay, gain = rate_response(k.damping[ax], k.inertia[ax], h, ns)
+        p, q, s = Pw[3 * ax:3 * ax + 3]
+        f0, f1 = decay * p + gain * q, decay * q + gain * s
+        out_w += [f0 * decay + f1 * gain + (q_w * h + q_b * t3 / 3), f1 + q_b * t2 / 2,
+                  s + q_b * h]
+    return out, out_w
+
+
+def advance(k: KalmanConstants, f: KalmanState, held: HeldCommands, t1: Any, m: Any,
+            ns: Ops = SCALAR, *, covariance: bool) -> KalmanState:
+    """Predict ``f`` from ``f.t`` to ``t1`` (s) through the commands held in between.
+
+    One run: ``m`` True and ``t1 > f.t``. Rows: the runs ``m`` with ``t1 > f.t``; the others
+    stay as they are (their pieces have zero length). ``covariance``: the covariances too (an
+    update), and the entries before the one now in force are pruned; else the means only (an
+    estimate for a tick).
+    """
+    t0 = f.t
+    scalar = ns.scalar
+    if not scalar:
+        m = m & (t1 > t0)
+        if not ns.any(m):
+            return f
+        t_last = float(np.max(np.where(m, t1, -np.inf)))
+    where = ns.where
+    x, P, w, Pw, R = f.x, f.P, f.w, f.Pw, f.R
+    T_c: Any = 0.0
+    tau_c: Sequence[Any] = (0.0, 0.0, 0.0)
+    tc = t0
+    for t_i, T_i, tau_i, kept in held.entries():
+        if scalar:
+            if t_i <= t0:
+                T_c, tau_c = T_i, tau_i
+                continue
+            if t_i >= t1:
+                break
+            h = t_i - tc
+            x, w, R = predict_mean(k, x, w, R, T_c, tau_c, h, ns)
+            if covariance:
+                P, Pw = predict_covariance(k, P, Pw, h, ns)
+            tc, T_c, tau_c = t_i, T_i, tau_i
+            continue
+        if t_i >= t_last:
+            break
+        before = kept & (t_i <= t0)
+        mid = m & kept & (t_i > t0) & (t_i < t1)
+        if ns.any(mid):  # a piece ends at t_i
+            h = where(mid, t_i - tc, 0.0)
+            x, w, R = predict_mean(k, x, w, R, T_c, tau_c, h, ns)
+            if covariance:
+                P, Pw = predict_covariance(k, P, Pw, h, ns)
+            tc = where(mid, t_i, tc)
+        new = before | mid
+        if ns.any(new):
+            T_c = where(new, T_i, T_c)
+            tau_c = [where(new, tau_i[ax], tau_c[ax]) for ax in range(3)]
+    h = t1 - tc if scalar else where(m, t1 - tc, 0.0)
+    x, w, R = predict_mean(k, x, w, R, T_c, tau_c, h, ns)
+    if covariance:
+        P, Pw = predict_covariance(k, P, Pw, h, ns)
+    t_new = t1 if scalar else where(m, t1, t0)
+    if covariance:
+        held.prune(t_new, m)
+    return KalmanState(t_new, x, P, w, Pw, R)
+
+
+def correct_rate(k: KalmanConstants, w: Comps, Pw: Comps, z: Comps, dt: Any
+                 ) -> tuple[list[Any], list[Any]]:
+    """Rotation filters corrected by the mean rate ``z`` (rad/s, FRD) over ``dt`` s."""
+    r = k.r_att / (dt * dt)
+    w_new, Pw_new = list(w), []
+    for ax in range(3):
+        p, q, s = Pw[3 * ax:3 * ax + 3]
+        den = p + r
+        k0, k1 = p / den, q / den
+        e = z[ax] - w[ax]
+        w_new[ax] = w[ax] + k0 * e
+        w_new[3 + ax] = w[3 + ax] + k1 * e
+        Pw_new += [p - k0 * p, q - k0 * q, s - k1 * q]
+    return w_new, Pw_new
+
+
+def correct_position(k: KalmanConstants, x: Comps, P: Comps, z: Comps
+                     ) -> tuple[list[Any], list[Any]]:
+    """Translation filter corrected by the measured position ``z`` (m, NED)."""
+    a, b, c, e, f, i = P
+    den = a + position_variance(k, x[3:6])
+    k0, k1, k2 = a / den, b / den, c / den
+    x_new = list(x)
+    for ax in range(3):
+        err = z[ax] - x[ax]
+        x_new[ax] = x[ax] + k0 * err
+        x_new[3 + ax] = x[3 + ax] + k1 * err
+        x_new[6 + ax] = x[6 + ax] + k2 * err
+    return x_new, [a - k0 * a, b - k0 * b, c - k0 * c, e - k1 * b, f - k1 * c, i - k2 * c]
+
+
+def start(k: KalmanConstants, f: KalmanState, s: Any, p: Comps, v: Comps, Omega: Comps,
+          R: Comps, ns: Ops = SCALAR) -> KalmanState:
+    """(Re)start at an accepted pose captured at ``s``: its position, attitude, velocity and
+    rate (zero after a reset); a started filter keeps its disturbance estimate (variance
+    reset)."""
+    started = f.t == f.t
+    d = [ns.where(started, f.x[6 + ax], 0.0) for ax in range(3)]
+    return KalmanState(s, [*p, *v, *d], [position_variance(k, v), 0.0, 0.0, V_VAR0, 0.0, D_VAR0],
+                       [*Omega, 0.0, 0.0, 0.0], [W_VAR0, 0.0, B_VAR0] * 3, list(R))
+
+
+def filter_update(k: KalmanConstants, f: KalmanState, held: HeldCommands, restart: Any,
+                  upd: Any, stamp: Any, s_prev: Any, p: Comps, R_prev: Comps, R: Comps,
+                  v: Comps, Omega: Comps, ns: Ops = SCALAR) -> KalmanState:
+    """Both filters after an accepted pose (module docstring): restart (``restart``), or
+    predict to the frame interval's mid-point, correct the rate, predict to the capture and
+    correct the position (``upd``).
+
+    ``stamp`` and ``s_prev`` the pose's and the previous accepted pose's stamps (s), ``p``
+    (3) and ``R`` (9) the accepted pose, ``R_prev`` (9) the previous one, ``v``/``Omega`` the
+    gate's differences. One run: exactly one of ``restart``/``upd``; rows: the others stay.
+    """
+    s = stamp - k.latency
+    if ns.scalar and restart:
+        held.prune(s, True)
+        return start(k, f, s, p, v, Omega, R, ns)
+    dt = stamp - s_prev
+    f1 = advance(k, f, held, s - 0.5 * dt, upd, ns, covariance=True)
+    phi = logm_any(matmul_c(R_prev, R, transpose_a=True), ns)
+    w, Pw = correct_rate(k, f1.w, f1.Pw, [phi[0] / dt, phi[1] / dt, phi[2] / dt], dt)
+    every = ns.scalar or ns.all(upd)
+    if not every:
+        w, Pw = _select(upd, w, f1.w, ns), _select(upd, Pw, f1.Pw, ns)
+    f2 = advance(k, f1._replace(w=w, Pw=Pw), held, s, upd, ns, covariance=True)
+    x, P = correct_position(k, f2.x, f2.P, p)
+    out = f2._replace(x=x, P=P, R=list(R)) if every else f2._replace(
+        x=_select(upd, x, f2.x, ns), P=_select(upd, P, f2.P, ns), R=_select(upd, R, f2.R, ns))
+    if ns.scalar or not ns.any(restart):
+        return out
+    held.prune(s, restart)
+    return _select_state(restart, start(k, f, s, p, v, Omega, R, ns), out, ns)
+
+
+# -- one run -----------------------------------------------------------------------------------
 
 class KalmanEstimator:
     """Gated poses (a :class:`PoseEstimator`) plus the filters of the module docstring.
 
     Same interface as :class:`PoseEstimator` (``update``, ``estimate``, ``state``, ``counts``,
     ``snapshot``/``restore``/``reset``) and :meth:`observe_command`, which the control loop
-    calls with every command it sends.
+    calls with every command it sends. The maths are the kernels above on floats.
     """
 
     def __init__(self, params: EstimatorParams, model: KalmanModel) -> None:
         self.params = params
         self.model = model
         self.gate = PoseEstimator(params)
-        self._sent: deque[tuple[float, float, FloatArray]] = deque()  # (t, T, tau)
-        self._in_force: tuple[float, FloatArray] = (0.0, np.zeros(3))
-        j = np.array(model.inertia, dtype=np.float64)
-        self._j = j
-        self._a = -np.array(model.board_damping, dtype=np.float64) / j  # rate decay, 1/s
-        self._t: float | None = None  # capture time the filters refer to, s
-        self._x = np.zeros((3, 3))  # rows p (m), v (m/s), d (m/s^2); columns NED axes
-        self._P = np.eye(3)  # their covariance, shared by the axes
-        self._w = np.zeros((2, 3))  # rows Omega (rad/s), b (rad/s^2); columns FRD axes
-        self._Pw = np.tile(np.eye(2), (3, 1, 1))  # (3, 2, 2) per-axis covariances
-        self._R = np.eye(3)  # attitude at the filters' time, body FRD -> NED
+        self.k = KalmanConstants.of(params, model)
+        self._sent = SentCommands()
+        self._f = KalmanState.idle()
+
+    @property
+    def _x(self) -> FloatArray:
+        """(3, 3) rows p (m), v (m/s), d (m/s^2); columns NED axes."""
+        return np.array(self._f.x).reshape(3, 3)
+
+    @property
+    def _P(self) -> FloatArray:
+        """(3, 3) covariance of [p, v, d], shared by the axes."""
+        a, b, c, e, f, i = self._f.P
+        return np.array([[a, b, c], [b, e, f], [c, f, i]])
 
     # -- the PoseEstimator interface ---------------------------------------------------------
     @property
@@ -116,21 +401,21 @@ class KalmanEstimator:
     def restore(self, state: EstimatorState) -> None:
         """Continue the gate from ``state``; the filters restart at the next pose."""
         self.gate.restore(state)
-        self._t = None
+        self._f = KalmanState.idle()
 
     def reset(self) -> None:
         """Forget everything, counts included."""
         self.gate.reset()
-        self._t = None
+        self._f = KalmanState.idle()
         self._sent.clear()
 
     def observe_command(self, t: float, cmd: Command) -> None:
         """The command sent at ``t`` (s), held until the next: the filters' input."""
         T = float(cmd.T)
-        tau = np.asarray(cmd.tau, dtype=np.float64)
-        if not (math.isfinite(T) and math.isfinite(float(tau.sum()))):
+        t0, t1, t2 = (float(x) for x in cmd.tau)
+        if not math.isfinite(T + t0 + t1 + t2):
             return
-        self._sent.append((float(t), T, tau))
+        self._sent.append(float(t), T, (t0, t1, t2))
 
     def update(self, stamp: float, p: FloatArray, q_xyzw: FloatArray) -> EstimateResult:
         """Gate one stamped pose, then correct the filters with it (module docstring)."""
@@ -140,116 +425,22 @@ class KalmanEstimator:
         if not result.accepted:
             return result
         st = self.gate.state
-        s = float(stamp) - self.params.latency
-        if (self._t is None or result.reason in RESET_REASONS or s_prev is None
-                or not st.velocity_valid):
-            self._start(s, st)
-            return result
-        dt = float(stamp) - s_prev
-        self._predict_to(s - 0.5 * dt)
-        self._correct_rate(logm_so3(R_prev.T @ st.R) / dt, dt)
-        self._predict_to(s)
-        self._correct_position(st.p)
-        self._R = st.R
+        f = self._f
+        restart = (f.t != f.t or result.reason in RESET_REASONS or s_prev is None
+                   or not st.velocity_valid)
+        self._f = filter_update(
+            self.k, f, self._sent, restart, not restart, float(stamp),
+            math.nan if s_prev is None else s_prev, st.p.tolist(), R_prev.ravel().tolist(),
+            st.R.ravel().tolist(), st.v.tolist(), st.Omega.tolist())
         return result
 
     def estimate(self, t: float | None = None) -> VehicleState | None:
         """The state predicted to time ``t`` (s; None: the newest capture time)."""
-        if self._t is None:
+        f = self._f
+        if f.t != f.t:
             return self.gate.estimate()
-        if t is None or t <= self._t:
-            return VehicleState(self._x[0].copy(), self._x[1].copy(), self._R.copy(),
-                                self._w[0].copy())
-        x, w, R, tc = self._x.copy(), self._w.copy(), self._R, self._t
-        for t_i, T_i, tau_i in self._pieces(tc, t):
-            x, w, R = self._propagate_mean(x, w, R, T_i, tau_i, t_i - tc)
-            tc = t_i
-        return VehicleState(x[0], x[1], R, w[0])
-
-    # -- the filters ---------------------------------------------------------------------------
-    def _start(self, s: float, st: EstimatorState) -> None:
-        """(Re)start at an accepted pose: its position and attitude, zero velocity and rate
-        (the disturbance estimate is kept across a gap, with its variance reset)."""
-        d = self._x[2].copy() if self._t is not None else np.zeros(3)
-        self._x = np.array([st.p, st.v, d])
-        self._P = np.diag([self._r_p(), V_VAR0, D_VAR0])
-        self._w = np.array([st.Omega, np.zeros(3)])
-        self._Pw = np.tile(np.diag([W_VAR0, B_VAR0]), (3, 1, 1))
-        self._R = st.R
-        self._t = s
-        while len(self._sent) > 1 and self._sent[1][0] <= s:
-            self._sent.popleft()
-
-    def _r_p(self) -> float:
-        """Position measurement variance per axis, m^2 (noise plus the stamp jitter's share)."""
-        p = self.params
-        v = self._x[1]
-        return p.position_noise ** 2 + p.stamp_jitter ** 2 * float(v @ v) / 3.0
-
-    def _pieces(self, t0: float, t1: float) -> list[tuple[float, float, FloatArray]]:
-        """``(end, T, tau)`` of the held commands covering ``(t0, t1]``."""
-        out: list[tuple[float, float, FloatArray]] = []
-        T, tau = 0.0, np.zeros(3)
-        for t_i, T_i, tau_i in self._sent:
-            if t_i <= t0:
-                T, tau = T_i, tau_i
-                continue
-            if t_i >= t1:
-                break
-            out.append((t_i, T, tau))
-            T, tau = T_i, tau_i
-        out.append((t1, T, tau))
-        return out
-
-    def _propagate_mean(self, x: FloatArray, w: FloatArray, R: FloatArray, T: float,
-                        tau: FloatArray, h: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Means of both filters over ``h`` s under a held command."""
-        m = self.model
-        u = m.gravity * _E3 - (T / m.mass) * (R @ _E3)
-        acc = u + x[2]
-        x = np.array([x[0] + h * x[1] + 0.5 * h * h * acc, x[1] + h * acc, x[2]])
-        R2, Om = propagate_attitude(R, w[0], tau + self._j * w[1], h, m.inertia,
-                                    m.board_damping)
-        return x, np.array([Om, w[1]]), R2
-
-    def _predict_to(self, t: float) -> None:
-        """Advance both filters (means and covariances) to capture time ``t``."""
-        assert self._t is not None
-        if t <= self._t:
-            return
-        p = self.params
-        tc = self._t
-        for t_i, T_i, tau_i in self._pieces(tc, t):
-            h = t_i - tc
-            self._x, self._w, self._R = self._propagate_mean(self._x, self._w, self._R, T_i,
-                                                             tau_i, h)
-            F = np.array([[1.0, h, 0.5 * h * h], [0.0, 1.0, h], [0.0, 0.0, 1.0]])
-            self._P = F @ self._P @ F.T + _q_translation(h, p.accel_noise ** 2,
-                                                         p.disturbance_noise ** 2)
-            for i in range(3):
-                a = self._a[i]
-                e = math.exp(a * h)
-                phi = h if a == 0.0 else (e - 1.0) / a
-                Fw = np.array([[e, phi], [0.0, 1.0]])
-                qb = p.angular_disturbance_noise ** 2
-                Qw = np.array([[p.angular_accel_noise ** 2 * h + qb * h ** 3 / 3, qb * h * h / 2],
-                               [qb * h * h / 2, qb * h]])
-                self._Pw[i] = Fw @ self._Pw[i] @ Fw.T + Qw
-            tc = t_i
-        self._t = t
-        while len(self._sent) > 1 and self._sent[1][0] <= t:
-            self._sent.popleft()
-
-    def _correct_position(self, z: FloatArray) -> None:
-        P = self._P
-        k = P[:, 0] / (P[0, 0] + self._r_p())
-        self._x = self._x + np.outer(k, z - self._x[0])
-        self._P = P - np.outer(k, P[0, :])
-
-    def _correct_rate(self, z: FloatArray, dt: float) -> None:
-        r = 2.0 * math.radians(self.params.attitude_noise) ** 2 / (dt * dt)
-        for i in range(3):
-            P = self._Pw[i]
-            k = P[:, 0] / (P[0, 0] + r)
-            self._w[:, i] += k * (z[i] - self._w[0, i])
-            self._Pw[i] = P - np.outer(k, P[0, :])
+        if t is not None and t > f.t:
+            f = advance(self.k, f, self._sent, float(t), True, covariance=False)
+        x = f.x
+        return VehicleState(np.array(x[0:3]), np.array(x[3:6]), np.array(f.R).reshape(3, 3),
+                            np.array(f.w[0:3]))

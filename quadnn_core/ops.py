@@ -75,6 +75,7 @@ class Ops:
     sqrt: Callable[..., Any]
     tanh: Callable[..., Any]
     exp: Callable[..., Any]
+    expm1: Callable[..., Any]
     sin: Callable[..., Any]
     cos: Callable[..., Any]
     acos: Callable[..., Any]
@@ -88,9 +89,11 @@ class Ops:
     wrap_pi: Callable[..., Any]  # an angle to [-pi, pi]
 
 
-SCALAR = Ops(True, _where, max, min, abs, math.sqrt, math.tanh, math.exp, math.sin, math.cos,
-             math.acos, math.atan2, math.isfinite, math.isnan, bool, bool, _stack_list,
-             _max_abs, _wrap_pi)
+SCALAR = Ops(True, _where, max, min, abs, math.sqrt, math.tanh, math.exp, math.expm1, math.sin,
+             math.cos, math.acos, math.atan2, math.isfinite, math.isnan, bool, bool,
+             _stack_list, _max_abs, _wrap_pi)
+
+
 def _any_rows(c: Any) -> bool:
     return bool(c.any()) if isinstance(c, np.ndarray) else bool(c)
 
@@ -99,10 +102,9 @@ def _all_rows(c: Any) -> bool:
     return bool(c.all()) if isinstance(c, np.ndarray) else bool(c)
 
 
-ROWS = Ops(False, np.where, np.maximum, np.minimum, np.abs, np.sqrt, np.tanh, np.exp, np.sin,
-           np.cos, np.arccos, np.arctan2, np.isfinite, np.isnan, _any_rows, _all_rows,
-           _stack_rows, _max_abs_rows,
-           _wrap_pi_rows)
+ROWS = Ops(False, np.where, np.maximum, np.minimum, np.abs, np.sqrt, np.tanh, np.exp, np.expm1,
+           np.sin, np.cos, np.arccos, np.arctan2, np.isfinite, np.isnan, _any_rows, _all_rows,
+           _stack_rows, _max_abs_rows, _wrap_pi_rows)
 
 
 def rows_of(per_run: Sequence[Any]) -> Any:

@@ -16,6 +16,7 @@ from quadnn_core.airframe import Airframe, AirframeParams
 from quadnn_core.config import ConfigError, from_mapping
 from quadnn_core.controllers.nn_adaptive import NNAdaptiveController
 from quadnn_core.controllers.registry import gnn_config, make_controller
+from quadnn_core.failsafe import FailsafeParams
 from quadnn_core.faults import FaultSchedule
 from quadnn_core.sim import ExitStatus, SimConfig, SimLog, simulate
 from quadnn_core.sim.batch import RERUN_KEY, BatchRun, simulate_batch, simulate_run
@@ -51,6 +52,7 @@ class Case:
     base: str = "clelia_wind"
     mocap: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     faults: tuple[str, ...] = ()
+    estimator: Mapping[str, Any] = dataclasses.field(default_factory=dict)
 
     def airframe(self) -> AirframeParams:
         base = scenario(self.base).airframe
@@ -62,6 +64,9 @@ class Case:
         sim = scenario(self.base).sim
         if self.mocap:
             sim = dataclasses.replace(sim, mocap=dataclasses.replace(sim.mocap, **self.mocap))
+        if self.estimator:
+            sim = dataclasses.replace(sim, estimator=dataclasses.replace(sim.estimator,
+                                                                         **self.estimator))
         return dataclasses.replace(sim, **self.sim)
 
     def controller(self) -> NNAdaptiveController:
@@ -312,6 +317,49 @@ def test_simulate_run_flies_any_configuration_with_simulate() -> None:
     assert len(log.t) == 8 and log.t[1] == pytest.approx(3 / 45.0)
 
 
+# -- the model-based estimator (estimator.kind: kalman) -----------------------------------------
+
+KF = {"kind": "kalman"}
+
+
+def test_kalman_runs_beside_finite_differences_on_the_batch_equal_sequential_runs() -> None:
+    """The filter predicted through the held commands to every tick, on the experimental
+    path: clelia_mass and clelia_mass_wind, 20 ms latency with 3 ms stamp jitter (the fault
+    table's case, and a filter that moves the stamps back by a latency of its own), drops, an
+    outlier burst, a blackout longer than max_dt (a 'gap': the filter restarts and keeps its
+    disturbance), a run whose failsafe leaves NOMINAL (re-flown), nn / ia and finite
+    differences in the same batch, different durations."""
+    sim = {"duration": 3.0}
+    patient = {"duration": 3.0, "failsafe": FailsafeParams(stale_timeout=0.3)}
+    cases = [
+        Case(base="clelia_mass", estimator=KF, sim=sim, seed=90),
+        Case(base="clelia_mass_wind", estimator=KF, sim=sim, seed=91, as_generator=True),
+        Case(base="clelia_mass", estimator={**KF, "stamp_jitter": 0.003}, sim=sim, seed=92,
+             faults=("latency:0.02", "jitter:0.003")),
+        Case("ia", base="clelia_mass_wind", estimator={**KF, "latency": 0.03},
+             mocap={"latency": 0.03, "dropout_prob": 0.2}, sim={"duration": 2.6}, seed=93),
+        Case(base="clelia_mass", sim=sim, seed=94),  # finite differences
+        Case(base="clelia_mass", estimator=KF, sim=patient, seed=95,
+             faults=("blackout:1.0:0.15", "outliers:2.0:2:0.4")),
+        Case(base="clelia_mass", estimator=KF, sim=sim, seed=96, mocap={"dropout_prob": 0.75}),
+        Case("nn_off", base="clelia_mass", estimator=KF, sim={"duration": 2.2}, seed=97),
+    ]
+    logs = run_and_compare(cases)
+    assert [RERUN_KEY in lg.meta for lg in logs] == [False] * 6 + [True, False]
+    assert logs[5].meta["estimator_rejections"]["gap"] == 1
+    assert logs[5].meta["estimator_rejections"]["outlier_position"] > 0
+    # the filter is not the differences: the same run flies differently with them
+    assert float(np.max(np.abs(logs[0].tau - logs[4].tau))) > 1e-3
+
+
+def test_kalman_runs_ticking_at_every_integrator_step_equal_sequential_runs() -> None:
+    """A 1 kHz controller between 100 Hz poses: each estimate is predicted through up to ten
+    held commands, and on the ideal path the filter has nothing to do."""
+    run_and_compare([Case(kind, estimator=KF, sim={"sensing": "mocap", "duration": 1.0},
+                          seed=98 + i) for i, kind in enumerate(("nn", "ia"))])
+    run_and_compare([Case(estimator=KF, sim={"duration": 0.5}, seed=100)])
+
+
 # -- refusals ------------------------------------------------------------------------------------
 
 LAG = {"rotors": {"time_constant": 0.02}}
@@ -349,16 +397,12 @@ def test_mass_and_rotor_steps_on_the_batch_equal_sequential_runs() -> None:
 @pytest.mark.parametrize(("change", "field"), [
     ({"wind": {"sample_time": 0.0015}}, "airframe.wind.sample_time"),
     ("gnn", "controller"),
-    ("kalman", "sim.estimator.kind"),
 ])
 def test_unsupported_configurations_are_refused_by_name(change: Any, field: str) -> None:
     run = Case(air=change if isinstance(change, dict) else {}).batch_run()
     if change == "gnn":
         run = dataclasses.replace(run, kind="gnn", controller=gnn_config(
             scenario("clelia_wind").controller_params))
-    if change == "kalman":  # the model-based filter: the batch must not fly the differences
-        run = dataclasses.replace(run, sim=dataclasses.replace(
-            run.sim, estimator=dataclasses.replace(run.sim.estimator, kind="kalman")))
     with pytest.raises(NotImplementedError, match=field.replace(".", r"\.")):
         simulate_batch([run])
 

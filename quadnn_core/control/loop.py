@@ -570,8 +570,7 @@ class ControlLoop:
         p = self.params.estimator
         if p.kind != "kalman":
             return PoseEstimator(p)
-        m, fs = self.controller.model, self.failsafe
-        return KalmanEstimator(p, KalmanModel(m.mass, m.gravity, fs.inertia, fs.board_damping))
+        return KalmanEstimator(p, KalmanModel.for_controller(self.controller))
 
     def _rebuild_estimator(self, *, keep: bool) -> None:
         old = self.estimator.state

@@ -77,6 +77,7 @@ from quadnn_core.faults import FaultSchedule, FrameFaults
 from quadnn_core.guards import clamp_wrench
 from quadnn_core.ops import ROWS, rows_of
 from quadnn_core.sensing import MocapSensor
+from quadnn_core.sim.batch_kalman import KalmanRows
 from quadnn_core.sim.batch_sensing import (
     EstimatorRows,
     FrameQueue,
@@ -185,9 +186,6 @@ def check_run(run: BatchRun, i: int = 0) -> None:
     if not isinstance(run.controller, NNControllerConfig):
         raise _unsupported(i, "controller", type(run.controller).__name__,
                            "only the NN controller family (nn, nn_off, ia) is batched")
-    if run.sim.estimator.kind != "differences":
-        raise _unsupported(i, "sim.estimator.kind", run.sim.estimator.kind,
-                           "the batch estimates by finite differences only")
     af = run.airframe
     if af.wind.enabled:
         ratio = af.wind.sample_time * af.integrator_rate
@@ -555,6 +553,7 @@ class _Batch:
             if P.w_on[b]:
                 self._refill(b)
         # mocap frames, queue and estimator (batch_sensing)
+        self.K: KalmanRows | None = None
         if self.mocap:
             self.SP = SensingParams.build([_faults(r).mocap_params(r.sim.mocap) for r in runs],
                                           [r.sim.estimator for r in runs])
@@ -562,6 +561,9 @@ class _Batch:
             self.draws = SensorDraws(sensor_rng, min(_FRAME_BLOCK, frames))
             self.Q = FrameQueue.empty(8, nb)
             self.E = EstimatorRows.empty(nb)
+            # the model-based filter of the runs that fly it (quadnn_core.kalman)
+            self.K = KalmanRows.build([r.sim.estimator for r in runs],
+                                      [r.make_controller() for r in runs])
         # references: one sample per distinct trajectory and tick
         self.trajs: list[Trajectory] = []
         self.traj_of = np.zeros(nb, dtype=np.intp)
@@ -654,6 +656,8 @@ class _Batch:
             self.SP = _take(self.SP, keep)
             self.Q = _take(self.Q, keep)
             self.E = _take(self.E, keep)
+            if self.K is not None:
+                self.K = self.K.take(keep)
             self.draws.keep(keep)
         if self.frame_faults is not None:
             self.frame_faults = _take(self.frame_faults, keep)
@@ -823,7 +827,10 @@ class _Batch:
             blocked |= mine & ok & ~arrived  # the deque pops from the front only
             new_head = np.where(mine & ~blocked, f + 1, new_head)
             if pop.any():
-                E, _ = estimator_update(self.SP, E, pop, Q.stamp[s], Q.p[s], Q.q[s])
+                E0 = E
+                E, acc = estimator_update(self.SP, E, pop, Q.stamp[s], Q.p[s], Q.q[s])
+                if self.K is not None:  # KalmanEstimator.update: the gate, then the filters
+                    self.K.update(E0, E, acc, Q.stamp[s])
         self.E = E
         self.Q = dataclasses.replace(Q, head=new_head)
 
@@ -930,14 +937,15 @@ class _Batch:
         has: BoolArray | None = None  # None: every run has a state
         if self.mocap:
             E = self.E
+            # estimate(t): the differences, or the filters predicted to the tick
+            p, v, Rx, Om = (E.p, E.v, E.R, E.Omega) if self.K is None else \
+                self.K.estimate(t, E)
             if np.isnan(E.stamp).any():  # no accepted pose yet: the stack commands nothing
                 has = ~np.isnan(E.stamp)
-                p = np.where(has, E.p, y[0:3])  # (evaluated, then replaced by zero thrust)
-                v = np.where(has, E.v, y[3:6])
-                Rx = np.where(has, E.R, y[6:15])
-                Om = np.where(has, E.Omega, y[15:18])
-            else:
-                p, v, Rx, Om = E.p, E.v, E.R, E.Omega
+                p = np.where(has, p, y[0:3])  # (evaluated, then replaced by zero thrust)
+                v = np.where(has, v, y[3:6])
+                Rx = np.where(has, Rx, y[6:15])
+                Om = np.where(has, Om, y[15:18])
             R = Rx.reshape(3, 3, -1)
         else:
             p, v, R, Om = y[0:3], y[3:6], R_t, y[15:18]
@@ -1018,6 +1026,8 @@ class _Batch:
         Tcmd, tau = T_c, tau_c
         # ---------------- set_command; the applied command (plus the board's torque) ---------
         S.cT, S.ctau = Tcmd, tau
+        if self.K is not None:  # ControlLoop._emit: the command sent
+            self.K.observe(t, Tcmd, tau, has)
         self.alloc = self._allocate()
         S.sat = np.zeros(y.shape[1], dtype=bool)
         # ---------------- d_true: lumped_disturbance() w.r.t. the controller's model -------
