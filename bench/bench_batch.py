@@ -13,8 +13,9 @@ and ``/proc/loadavg`` before and after. Config resolution is outside the timing;
 batch (moments, log allocation, random draws taken ahead) and splitting the logs are inside.
 
 Run: ``.venv/bin/python bench/bench_batch.py [--scenario clelia_mass] [--batches 1,10,100]
-[--duration 20] [--repeats 5]``; ``--scenario clelia_wind --batches 400 --duration 10`` is the
-ideal path of Fig. 3. A full log costs ~370 B per run and row (rows at the controller rate).
+[--duration 20] [--repeats 5] [--estimator kalman]``; ``--scenario clelia_wind --batches 400
+--duration 10`` is the ideal path of Fig. 3. A full log costs ~370 B per run and row (rows at
+the controller rate).
 """
 
 from __future__ import annotations
@@ -41,10 +42,15 @@ def loadavg() -> str:
         return "n/a"
 
 
-def setup(scenario: str, controller: str, batch: int, duration: float, grid: bool
-          ) -> list[BatchRun]:
+def setup(scenario: str, controller: str, batch: int, duration: float, grid: bool,
+          estimator: str | None = None) -> list[BatchRun]:
+    """B runs of ``scenario`` differing in their seed (``estimator``: ``sim.estimator.kind``
+    over the scenario's, None: the scenario's)."""
     sc = load_scenario(scenario)
-    run = resolve_run(sc, sim_overrides={"duration": duration})
+    over: dict[str, object] = {"duration": duration}
+    if estimator is not None:
+        over["estimator"] = {"kind": estimator}
+    run = resolve_run(sc, sim_overrides=over)
     spec = dict(sc.trajectory)
     traj = make_trajectory(str(spec.pop("type")), spec)
     gains = np.linspace(0.5, 5.0, 10)
@@ -100,6 +106,8 @@ def main() -> None:
     ap.add_argument("--log-every", type=int, default=1, help="simulate_batch(log_every=...)")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--grid", action="store_true", help="Fig. 3 gain grid besides the seeds")
+    ap.add_argument("--estimator", default=None, choices=("differences", "kalman"),
+                    help="sim.estimator.kind of every run (default: the scenario's)")
     ap.add_argument("--contiguous", action="store_true",
                     help="simulate_batch(contiguous=True): copy each log into its own arrays "
                          "(default: views, as the sweep takes them)")
@@ -107,12 +115,13 @@ def main() -> None:
     args = ap.parse_args()
 
     sizes = [int(b) for b in args.batches.split(",")]
-    runs = {B: setup(args.scenario, args.controller, B, args.duration, args.grid)
-            for B in sizes}
+    runs = {B: setup(args.scenario, args.controller, B, args.duration, args.grid,
+                     args.estimator) for B in sizes}
     check_run(runs[sizes[0]][0])
     seq_run = dataclasses.replace(runs[sizes[0]][0], rng=0)
     load0 = loadavg()
-    print(f"{args.scenario} / {args.controller}, {args.duration:g} s per run; "
+    print(f"{args.scenario} / {args.controller} / estimator "
+          f"{seq_run.sim.estimator.kind}, {args.duration:g} s per run; "
           f"load average before: {load0}", flush=True)
     seq_w: list[float] = []
     seq_c: list[float] = []
@@ -133,6 +142,7 @@ def main() -> None:
     s, sc = statistics.median(seq_w), statistics.median(seq_c)
     out: dict[str, object] = {
         "scenario": args.scenario, "controller": args.controller,
+        "estimator": seq_run.sim.estimator.kind,
         "duration_s": args.duration, "repeats": args.repeats, "log_every": args.log_every,
         "grid": args.grid, "contiguous": args.contiguous,
         "loadavg_before": load0, "loadavg_after": load1,

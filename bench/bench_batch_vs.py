@@ -30,7 +30,9 @@ import quadnn_core
 assert quadnn_core.__file__.startswith(sys.argv[1]), quadnn_core.__file__
 from bench_batch import setup
 from quadnn_core.sim.batch import simulate_batch
-runs = setup(sys.argv[2], sys.argv[3], int(sys.argv[4]), float(sys.argv[5]), False)
+est = sys.argv[6] if len(sys.argv) > 6 else None
+runs = setup(sys.argv[2], sys.argv[3], int(sys.argv[4]), float(sys.argv[5]), False,
+             *([est] if est else []))
 t0, c0 = time.perf_counter(), time.process_time()
 logs = simulate_batch(runs, contiguous=False)
 wall, cpu = time.perf_counter() - t0, time.process_time() - c0
@@ -41,7 +43,8 @@ print(json.dumps({"wall_s": wall, "cpu_s": cpu, "batched": engine,
 
 
 def _argv(args: argparse.Namespace, duration: float) -> list[str]:
-    return [args.scenario, args.controller, str(args.batch), str(duration)]
+    est = [args.estimator] if args.estimator else []
+    return [args.scenario, args.controller, str(args.batch), str(duration), *est]
 
 
 def run_once(tree: Path, args: argparse.Namespace) -> dict[str, float]:
@@ -59,6 +62,9 @@ def main() -> int:
     ap.add_argument("--scenario", default="clelia_mass")
     ap.add_argument("--controller", default="nn")
     ap.add_argument("--batch", type=int, default=400)
+    ap.add_argument("--estimator", default=None, choices=("differences", "kalman"),
+                    help="sim.estimator.kind of every run (default: the scenario's; the old "
+                         "tree's bench_batch.setup must take it)")
     ap.add_argument("--duration", type=float, default=5.0)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--instructions", action="store_true",

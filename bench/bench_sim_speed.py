@@ -1,6 +1,8 @@
 """Sequential simulator speed of this tree against another commit, side by side in one run.
 
     .venv/bin/python bench/bench_sim_speed.py --old 30a5f49 --scenario clelia_wind --repeats 3
+    .venv/bin/python bench/bench_sim_speed.py --old main --scenario clelia_mass_wind \
+        --estimator kalman
 
 Each repetition runs the same ``quadnn sim`` flight (scenario, controller, seed, duration) once
 in a checkout of ``--old`` (a temporary git worktree) and once in this tree, alternating, each in
@@ -32,7 +34,9 @@ except ImportError:
 import quadnn_core
 assert quadnn_core.__file__.startswith(sys.argv[1]), quadnn_core.__file__
 t0, c0 = time.perf_counter(), time.process_time()
-log, run = run_scenario(sys.argv[2], sys.argv[3], int(sys.argv[4]), duration=float(sys.argv[5]))
+over = {"sim_overrides": {"estimator": {"kind": sys.argv[6]}}} if len(sys.argv) > 6 else {}
+log, run = run_scenario(sys.argv[2], sys.argv[3], int(sys.argv[4]), duration=float(sys.argv[5]),
+                        **over)
 wall, cpu = time.perf_counter() - t0, time.process_time() - c0
 w = log.t >= 30.0
 import numpy as np
@@ -42,7 +46,8 @@ print(json.dumps({"wall_s": wall, "cpu_s": cpu, "rows": len(log.t), "ss_mean_err
 
 
 def _argv(args: argparse.Namespace, duration: float) -> list[str]:
-    return [args.scenario, args.controller, str(args.seed), str(duration)]
+    est = [args.estimator] if args.estimator else []
+    return [args.scenario, args.controller, str(args.seed), str(duration), *est]
 
 
 def run_once(tree: Path, args: argparse.Namespace) -> dict[str, float]:
@@ -60,6 +65,8 @@ def main() -> int:
     ap.add_argument("--scenario", default="clelia_wind")
     ap.add_argument("--controller", default="nn")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--estimator", default=None, choices=("differences", "kalman"),
+                    help="sim.estimator.kind over the scenario's (default: the scenario's)")
     ap.add_argument("--duration", type=float, default=60.0)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--instructions", action="store_true",

@@ -47,7 +47,7 @@ from quadnn_core.config import param
 from quadnn_core.controllers.base import Controller
 from quadnn_core.controllers.nn_config import NNGains, VehicleModel
 from quadnn_core.ops import SCALAR, Comps, Ops
-from quadnn_core.so3 import expm_c, matmul_c, yaw_of
+from quadnn_core.so3 import expm_c, matmul_c, matmul_stacked, yaw_of
 from quadnn_core.types import Command
 
 FloatArray = NDArray[np.float64]
@@ -155,6 +155,34 @@ def rate_response(D: Any, j: Any, h: Any, ns: Ops = SCALAR) -> tuple[Any, Any]:
             ns.where(pos, -ns.expm1(-a * h) / ns.where(pos, a, 1.0), h))
 
 
+def _gyro_acc(tau: Any, o_a: Any, o_b: Any, j_a: Any, j_b: Any) -> Any:
+    """``tau_i - (Omega x J Omega)_i``, N m, with ``a, b`` the two axes after ``i`` (cyclic):
+    eq. (5)'s torque with the gyroscopic term held over a sub-step; elementwise (one axis, or
+    the three stacked)."""
+    return tau - (o_a * j_b * o_b - o_b * j_a * o_a)
+
+
+def _rate_step(o: Any, acc: Any, D: Any, j: Any, decay: Any, gain: Any, h: Any, form: int,
+               damped: Any, ns: Ops) -> tuple[Any, Any]:
+    """``(angle increment rad, rate rad/s)`` of an axis over a sub-step ``h`` s under the held
+    torque ``acc`` (N m): exact, an exponential toward the rate the torque settles to where the
+    board damps (``form`` 1), a ramp where it does not (0), or either by ``damped`` (-1: ``D``
+    any nonzero value where not damped); ``decay, gain`` from :func:`rate_response`.
+    Elementwise (one axis, or the three stacked)."""
+    if form:
+        o_ss = acc / D
+        phi = o_ss * h + (o - o_ss) * gain
+        o_new = o_ss + (o - o_ss) * decay
+        if form > 0:
+            return phi, o_new
+    a = acc / j
+    phi_r = o * h + 0.5 * a * h * h
+    o_r = o + a * h
+    if form == 0:
+        return phi_r, o_r
+    return ns.where(damped, phi, phi_r), ns.where(damped, o_new, o_r)
+
+
 def propagate_attitude_c(R: Comps, Omega: Comps, tau: Comps, dt: Any, inertia: Comps,
                          board_damping: Comps, ns: Ops = SCALAR) -> tuple[list[Any], list[Any]]:
     """Rotational state after ``dt`` s under a held torque and the board's rate damping.
@@ -169,62 +197,66 @@ def propagate_attitude_c(R: Comps, Omega: Comps, tau: Comps, dt: Any, inertia: C
     Components, floats (one run) or rows (:mod:`quadnn_core.ops`): ``R`` 9 (row-major, body
     FRD -> NED), ``Omega`` 3 (rad/s, FRD), ``tau`` 3 (N m, FRD), ``inertia`` diag(J) 3
     (kg m^2), ``board_damping`` D 3 (N m s; zeros: no board); ``dt`` s, where ``dt <= 0``
-    (or NaN) leaves the state exactly as it is. Returns ``(R, Omega)`` at the end.
+    (or NaN) leaves the state exactly as it is. Returns ``(R, Omega)`` at the end. The rates
+    do not depend on ``R``: the sub-steps' rates come first, then ``R`` takes their angle
+    increments in order (rows: the axes stacked, every increment's exponential at once, a run
+    with fewer sub-steps taking the identity for the others).
     """
-    live: Any = None  # rows: each row's number of sub-steps
-    full = 0  # sub-steps every row takes
     if ns.scalar:
         if not dt > 0.0:
             return list(R), list(Omega)
         n = min(MAX_SUBSTEPS, max(1, math.ceil(dt / MAX_SUBSTEP - 1e-9)))
         h = dt / n
-    else:
-        live = np.where(dt > 0.0, np.clip(np.ceil(dt / MAX_SUBSTEP - 1e-9), 1.0,
-                                          MAX_SUBSTEPS), 0.0)
-        n = int(live.max(initial=0.0))
-        full = int(live.min(initial=MAX_SUBSTEPS))
-        h = dt / np.maximum(live, 1.0)
-    j = inertia
-    D = board_damping
-    t0, t1, t2 = tau
-    resp = [rate_response(D[i], j[i], h, ns) for i in range(3)]
-    damped = [D[i] > 0.0 for i in range(3)]
-    # per axis: all runs damped (1), none (0), or some (-1: both forms, then where)
-    form = [1 if ns.all(d) else 0 if not ns.any(d) else -1 for d in damped]
-    o = list(Omega)
-    Rk = list(R)
-    where = ns.where
+        j, D = inertia, board_damping
+        resp = [rate_response(D[i], j[i], h) for i in range(3)]
+        form = [1 if D[i] > 0.0 else 0 for i in range(3)]
+        o = list(Omega)
+        phis = []
+        for _ in range(n):
+            o0, o1, o2 = o
+            acc = (_gyro_acc(tau[0], o1, o2, j[1], j[2]), _gyro_acc(tau[1], o2, o0, j[2], j[0]),
+                   _gyro_acc(tau[2], o0, o1, j[0], j[1]))
+            steps = [_rate_step(o[i], acc[i], D[i], j[i], resp[i][0], resp[i][1], h, form[i],
+                                None, ns) for i in range(3)]
+            phis.append([st[0] for st in steps])
+            o = [st[1] for st in steps]
+        Rk = list(R)
+        for phi in phis:
+            Rk = matmul_c(Rk, expm_c(phi[0], phi[1], phi[2]))
+        return Rk, o
+    live = np.where(dt > 0.0, np.clip(np.ceil(dt / MAX_SUBSTEP - 1e-9), 1.0, MAX_SUBSTEPS), 0.0)
+    n = int(live.max(initial=0.0))
+    if n == 0:
+        return list(R), list(Omega)
+    full = int(live.min(initial=MAX_SUBSTEPS))
+    h = dt / np.maximum(live, 1.0)
+    J = np.array(inertia, dtype=np.float64)  # (3, B): the axes stacked
+    D = np.array(board_damping, dtype=np.float64)
+    decay, gain = rate_response(D, J, h, ns)
+    damped = D > 0.0
+    form_all = 1 if damped.all() else 0 if not damped.any() else -1
+    if form_all < 0:
+        D = np.where(damped, D, 1.0)
+    after, next2 = [1, 2, 0], [2, 0, 1]
+    J_a, J_b = J[after], J[next2]
+    tq = np.array(tau, dtype=np.float64)
+    om = np.array(Omega, dtype=np.float64)
+    incs = np.zeros((3, n, om.shape[-1]))
     for k in range(n):
-        o0, o1, o2 = o
-        # eq. (5): Omega x J Omega, held over the sub-step
-        acc = (t0 - (o1 * j[2] * o2 - o2 * j[1] * o1), t1 - (o2 * j[0] * o0 - o0 * j[2] * o2),
-               t2 - (o0 * j[1] * o1 - o1 * j[0] * o0))
-        phi = [0.0, 0.0, 0.0]
-        o_new = [0.0, 0.0, 0.0]
-        for i in range(3):
-            decay, gain = resp[i]
-            if form[i]:  # damped somewhere: the rate the held torque settles to
-                Di = D[i] if form[i] > 0 else where(damped[i], D[i], 1.0)
-                o_ss = acc[i] / Di
-                phi[i] = o_ss * h + (o[i] - o_ss) * gain
-                o_new[i] = o_ss + (o[i] - o_ss) * decay
-            if form[i] < 1:  # undamped somewhere: a ramp
-                a_i = acc[i] / j[i]
-                phi_r = o[i] * h + 0.5 * a_i * h * h
-                o_r = o[i] + a_i * h
-                if form[i] == 0:
-                    phi[i], o_new[i] = phi_r, o_r
-                else:
-                    phi[i] = where(damped[i], phi[i], phi_r)
-                    o_new[i] = where(damped[i], o_new[i], o_r)
-        R_new = matmul_c(Rk, expm_c(phi[0], phi[1], phi[2], ns))
-        if live is None or k < full:
-            Rk, o = R_new, o_new
-        else:  # rows with fewer sub-steps are done
+        inc, om_new = _rate_step(om, _gyro_acc(tq, om[after], om[next2], J_a, J_b), D, J,
+                                 decay, gain, h, form_all, damped, ns)
+        if k < full:
+            om = om_new
+            incs[:, k] = inc
+        else:  # the runs with fewer sub-steps are done: zero increments (the identity)
             on = k < live
-            Rk = [where(on, a, b) for a, b in zip(R_new, Rk, strict=True)]
-            o = [where(on, a, b) for a, b in zip(o_new, o, strict=True)]
-    return Rk, o
+            om = np.where(on, om_new, om)
+            incs[:, k] = np.where(on, inc, 0.0)
+    E = np.array(expm_c(incs[0], incs[1], incs[2], ns)).reshape(3, 3, n, -1)
+    Rs = np.array(R, dtype=np.float64).reshape(3, 3, -1)
+    for k in range(n):
+        Rs = matmul_stacked(Rs, E[:, :, k])
+    return list(Rs.reshape(9, -1)), list(om)
 
 
 def propagate_attitude(R: FloatArray, Omega: FloatArray, tau: FloatArray, dt: float,

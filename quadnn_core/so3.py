@@ -58,6 +58,13 @@ def matmul_c(A: Comps, B: Comps, transpose_a: bool = False) -> list[Any]:
     return out
 
 
+def matmul_stacked(A: FloatArray, B: FloatArray) -> FloatArray:
+    """:func:`matmul_c` of ``(3, 3, ...)`` stacks (rows on the trailing axes), in three numpy
+    calls: the same products summed in the same order."""
+    out: FloatArray = (A[:, :, None] * B[None]).sum(axis=1)
+    return out
+
+
 def logm_c(R: Comps, ns: Ops = SCALAR) -> tuple[list[Any], Any]:
     """Rotation vector of ``R`` (9 entries) and whether the angle is within 1e-4 of pi, where
     the antisymmetric part vanishes and :func:`logm_so3` takes the symmetric one instead."""
