@@ -162,25 +162,17 @@ def _gyro_acc(tau: Any, o_a: Any, o_b: Any, j_a: Any, j_b: Any) -> Any:
     return tau - (o_a * j_b * o_b - o_b * j_a * o_a)
 
 
-def _rate_step(o: Any, acc: Any, D: Any, j: Any, decay: Any, gain: Any, h: Any, form: int,
-               damped: Any, ns: Ops) -> tuple[Any, Any]:
-    """``(angle increment rad, rate rad/s)`` of an axis over a sub-step ``h`` s under the held
-    torque ``acc`` (N m): exact, an exponential toward the rate the torque settles to where the
-    board damps (``form`` 1), a ramp where it does not (0), or either by ``damped`` (-1: ``D``
-    any nonzero value where not damped); ``decay, gain`` from :func:`rate_response`.
-    Elementwise (one axis, or the three stacked)."""
-    if form:
-        o_ss = acc / D
-        phi = o_ss * h + (o - o_ss) * gain
-        o_new = o_ss + (o - o_ss) * decay
-        if form > 0:
-            return phi, o_new
-    a = acc / j
-    phi_r = o * h + 0.5 * a * h * h
-    o_r = o + a * h
-    if form == 0:
-        return phi_r, o_r
-    return ns.where(damped, phi, phi_r), ns.where(damped, o_new, o_r)
+def rate_coefficients(D: Any, j: Any, h: Any, ns: Ops = SCALAR) -> tuple[Any, Any, Any, Any]:
+    """``(decay, c_rate, gain, c_angle)``: one axis under a torque ``u`` (N m) held for ``h`` s
+    ends at the rate ``decay Omega + c_rate u`` having turned ``gain Omega + c_angle u`` (rad):
+    ``j Omega' = u - D Omega`` solved exactly (:func:`rate_response`; a ramp where ``D = 0``).
+    Elementwise: floats or rows, one axis or the three stacked."""
+    decay, gain = rate_response(D, j, h, ns)
+    ramp = 0.5 * h * h / j
+    if ns.scalar:
+        return decay, gain / j, gain, (h - gain) / D if D > 0.0 else ramp
+    pos = D > 0.0
+    return decay, gain / j, gain, ns.where(pos, (h - gain) / ns.where(pos, D, 1.0), ramp)
 
 
 def propagate_attitude_c(R: Comps, Omega: Comps, tau: Comps, dt: Any, inertia: Comps,
@@ -207,23 +199,21 @@ def propagate_attitude_c(R: Comps, Omega: Comps, tau: Comps, dt: Any, inertia: C
             return list(R), list(Omega)
         n = min(MAX_SUBSTEPS, max(1, math.ceil(dt / MAX_SUBSTEP - 1e-9)))
         h = dt / n
-        j, D = inertia, board_damping
-        resp = [rate_response(D[i], j[i], h) for i in range(3)]
-        form = [1 if D[i] > 0.0 else 0 for i in range(3)]
-        o = list(Omega)
+        j = inertia
+        (d0, r0, g0, c0), (d1, r1, g1, c1), (d2, r2, g2, c2) = (
+            rate_coefficients(board_damping[i], j[i], h) for i in range(3))
+        o0, o1, o2 = Omega
         phis = []
         for _ in range(n):
-            o0, o1, o2 = o
-            acc = (_gyro_acc(tau[0], o1, o2, j[1], j[2]), _gyro_acc(tau[1], o2, o0, j[2], j[0]),
-                   _gyro_acc(tau[2], o0, o1, j[0], j[1]))
-            steps = [_rate_step(o[i], acc[i], D[i], j[i], resp[i][0], resp[i][1], h, form[i],
-                                None, ns) for i in range(3)]
-            phis.append([st[0] for st in steps])
-            o = [st[1] for st in steps]
+            u0, u1, u2 = (_gyro_acc(tau[0], o1, o2, j[1], j[2]),
+                          _gyro_acc(tau[1], o2, o0, j[2], j[0]),
+                          _gyro_acc(tau[2], o0, o1, j[0], j[1]))
+            phis.append((o0 * g0 + u0 * c0, o1 * g1 + u1 * c1, o2 * g2 + u2 * c2))
+            o0, o1, o2 = o0 * d0 + u0 * r0, o1 * d1 + u1 * r1, o2 * d2 + u2 * r2
         Rk = list(R)
         for phi in phis:
             Rk = matmul_c(Rk, expm_c(phi[0], phi[1], phi[2]))
-        return Rk, o
+        return Rk, [o0, o1, o2]
     live = np.where(dt > 0.0, np.clip(np.ceil(dt / MAX_SUBSTEP - 1e-9), 1.0, MAX_SUBSTEPS), 0.0)
     n = int(live.max(initial=0.0))
     if n == 0:
@@ -232,19 +222,15 @@ def propagate_attitude_c(R: Comps, Omega: Comps, tau: Comps, dt: Any, inertia: C
     h = dt / np.maximum(live, 1.0)
     J = np.array(inertia, dtype=np.float64)  # (3, B): the axes stacked
     D = np.array(board_damping, dtype=np.float64)
-    decay, gain = rate_response(D, J, h, ns)
-    damped = D > 0.0
-    form_all = 1 if damped.all() else 0 if not damped.any() else -1
-    if form_all < 0:
-        D = np.where(damped, D, 1.0)
+    decay, c_rate, gain, c_angle = rate_coefficients(D, J, h, ns)
     after, next2 = [1, 2, 0], [2, 0, 1]
     J_a, J_b = J[after], J[next2]
     tq = np.array(tau, dtype=np.float64)
     om = np.array(Omega, dtype=np.float64)
     incs = np.zeros((3, n, om.shape[-1]))
     for k in range(n):
-        inc, om_new = _rate_step(om, _gyro_acc(tq, om[after], om[next2], J_a, J_b), D, J,
-                                 decay, gain, h, form_all, damped, ns)
+        u = _gyro_acc(tq, om[after], om[next2], J_a, J_b)
+        inc, om_new = om * gain + u * c_angle, om * decay + u * c_rate
         if k < full:
             om = om_new
             incs[:, k] = inc
