@@ -77,6 +77,7 @@ def test_a_tiny_tune_writes_a_loadable_overlay_and_a_plot_then_resumes(tmp_path:
     best = summary["best"]
     assert best["trial"] != 0 and all(r["state"] in ("COMPLETE", "PRUNED") for r in rows)
     done = [r for r in rows if r["state"] == "COMPLETE"]
+    assert {r["engine"] for r in done} == {"batch"}  # the filter flies on the batch
     assert float(best["train_mean_m"]) == min(float(r["value_m"]) for r in done)
     assert best["holdout_seeds"] == [10] and best["holdout_mean_m"] > 0.0
     # the overlay sets the --set key and the tuned keys only, and loads over the scenario
@@ -99,6 +100,15 @@ def test_a_tiny_tune_writes_a_loadable_overlay_and_a_plot_then_resumes(tmp_path:
     assert json.loads((out / "summary.json").read_text())["trials_this_run"] == 2
     # and a different definition in the same directory is refused
     assert main([*TINY[:-2], "--seeds", "3", "--trials", "6", "--out", str(out)]) == 2
+
+
+def test_a_kalman_tune_is_flown_by_the_batch(tmp_path: Path) -> None:
+    # given the tiny tune's definition (sim.estimator.kind=kalman), when the problem is made
+    problem = make_problem(spec_of(_args([*TINY, "--trials", "2", "--out", str(tmp_path)])))
+    # then its trials are rows of simulate_batch calls, with the filter
+    assert problem.engine == "batch" and problem.fallback == ""
+    run = problem.runs({"adaptation.K_theta": 0.1, "gains.beta": 0.5}, [0])[0]
+    assert run.sim.estimator.kind == "kalman"
 
 
 def test_a_law_the_batch_refuses_is_tuned_run_by_run_and_says_so(
