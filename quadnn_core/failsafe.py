@@ -148,11 +148,12 @@ def rate_response(D: Any, j: Any, h: Any, ns: Ops = SCALAR) -> tuple[Any, Any]:
     a = D / j
     if ns.scalar:
         if a > 0.0:
-            return math.exp(-a * h), -math.expm1(-a * h) / a
+            em = math.expm1(-a * h)
+            return 1.0 + em, -em / a
         return 1.0, h
+    em = ns.expm1(-a * h)  # -0.0 where a = 0: a decay of exactly 1
     pos = a > 0.0
-    return (ns.where(pos, ns.exp(-a * h), 1.0),
-            ns.where(pos, -ns.expm1(-a * h) / ns.where(pos, a, 1.0), h))
+    return 1.0 + em, ns.where(pos, -em / ns.where(pos, a, 1.0), h)
 
 
 def _gyro_acc(tau: Any, o_a: Any, o_b: Any, j_a: Any, j_b: Any) -> Any:

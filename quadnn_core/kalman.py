@@ -26,7 +26,11 @@ mid-point. Measurement noise comes from the mocap model (``position_noise`` m,
 A pose stamped ``s`` was captured at ``s - latency``; the filters sit at the newest capture
 time and :meth:`KalmanEstimator.estimate` predicts from there to the tick time through every
 command sent since (the latency compensation), attitude included
-(:func:`quadnn_core.failsafe.propagate_attitude`).
+(:func:`quadnn_core.failsafe.propagate_attitude_c`).
+
+The maths are kernels on components, Python floats for one run or ``(B,)`` rows for a batch
+(:mod:`quadnn_core.ops`): :class:`KalmanEstimator` calls them on floats, the batched simulator
+on rows (:mod:`quadnn_core.sim.batch_kalman`), in the same order.
 """
 
 from __future__ import annotations

@@ -137,6 +137,8 @@ class KalmanRows:
         f = advance(self.k, self.f, self.held, t, self.on & (self.f.t == self.f.t), ROWS,
                     covariance=False)
         on = self.on
+        if on.all():
+            return np.array(f.x[0:3]), np.array(f.x[3:6]), np.array(f.R), np.array(f.w[0:3])
         return (np.where(on, f.x[0:3], E.p), np.where(on, f.x[3:6], E.v),
                 np.where(on, f.R, E.R), np.where(on, f.w[0:3], E.Omega))
 
