@@ -16,10 +16,15 @@ from quadnn_core.airframe import Airframe, AirframeParams
 from quadnn_core.config import ConfigError, from_mapping
 from quadnn_core.controllers.nn_adaptive import NNAdaptiveController
 from quadnn_core.controllers.registry import gnn_config, make_controller
+from quadnn_core.estimation import EstimatorParams
 from quadnn_core.failsafe import FailsafeParams
 from quadnn_core.faults import FaultSchedule
+from quadnn_core.kalman import KalmanConstants, KalmanModel, KalmanState, SentCommands, advance
+from quadnn_core.ops import ROWS, rows_of
 from quadnn_core.sim import ExitStatus, SimConfig, SimLog, simulate
 from quadnn_core.sim.batch import RERUN_KEY, BatchRun, simulate_batch, simulate_run
+from quadnn_core.sim.batch_kalman import CommandRows
+from quadnn_core.so3 import expm_so3
 from quadnn_core.trajectories import Clelia, DescendClimb, Figure8, Hover, Trajectory
 from quadnn_tools.params_files import RunConfig, deep_merge, load_scenario, resolve_run
 
@@ -350,6 +355,50 @@ def test_kalman_runs_beside_finite_differences_on_the_batch_equal_sequential_run
     assert logs[5].meta["estimator_rejections"]["outlier_position"] > 0
     # the filter is not the differences: the same run flies differently with them
     assert float(np.max(np.abs(logs[0].tau - logs[4].tau))) > 1e-3
+
+
+def test_the_filter_kernels_on_rows_equal_them_run_by_run_and_a_zero_interval_is_exact(
+        ) -> None:
+    """advance() through held commands on rows against the same kernel on floats per run: four
+    runs (board and no board, their own latency-shifted times), one of them asked to predict
+    over zero seconds, which must leave its row bit for bit as it was."""
+    # given: four filters at their capture times and the commands they hold
+    rng = np.random.default_rng(5)
+    models = [KalmanModel(0.1976, 9.81, (7e-4, 7e-4, 1.3e-3), (0.098, 0.0952, 0.0)),
+              KalmanModel(0.25, 9.81, (8e-4, 7.5e-4, 1.4e-3), (0.0, 0.0, 0.0))] * 2
+    ks = [KalmanConstants.of(EstimatorParams(kind="kalman", stamp_jitter=0.002), m)
+          for m in models]
+    t0 = [0.311, 0.305, 0.3, 0.318]
+    states = [KalmanState(t, list(rng.normal(0.0, 0.5, 9)), [2e-4, 1e-4, 3e-4, 0.4, 0.2, 20.0],
+                          list(rng.normal(0.0, 1.0, 6)), [0.5, 0.1, 50.0] * 3,
+                          expm_so3(rng.normal(0.0, 0.3, 3)).ravel().tolist()) for t in t0]
+    sent = [(0.2889, 2.1, (0.001, -0.002, 0.0005)), (0.3111, 2.3, (-0.003, 0.001, 0.0)),
+            (0.3333, 2.2, (0.002, 0.002, -0.001))]
+    t1 = np.array([0.3412, 0.305, 0.3301, 0.34])  # run 1: zero seconds
+    rows = CommandRows(4)
+    for t, T, tau in sent:
+        rows.observe(t, np.full(4, T), np.tile(np.array(tau)[:, None], (1, 4)),
+                     np.ones(4, dtype=bool))
+    f_rows = KalmanState(np.array(t0), *([np.array(c) for c in zip(*comps, strict=True)]
+                                         for comps in zip(*(f[1:] for f in states),
+                                                          strict=True)))
+    # when
+    got = advance(rows_of(ks), f_rows, rows, t1, np.ones(4, dtype=bool), ROWS, covariance=True)
+    # then: each row is the float kernel's answer for that run
+    for b in range(4):
+        held = SentCommands()
+        for t, T, tau in sent:
+            held.append(t, T, tau)
+        want = states[b] if t1[b] <= t0[b] else advance(ks[b], states[b], held, float(t1[b]),
+                                                        True, covariance=True)
+        for name, w, g in zip(KalmanState._fields, want, got, strict=True):
+            g_b = np.asarray(g)[..., b] if name == "t" else np.array([c[b] for c in g])
+            if b == 1:  # the zero interval: exactly the input
+                assert np.array_equal(g_b, np.asarray(w)), name
+            np.testing.assert_allclose(g_b, np.asarray(w), rtol=1e-13, atol=1e-15,
+                                       err_msg=f"run {b}: {name}")
+    # and the pruning kept, per run, the command in force at its new time
+    assert rows.lo.tolist() == [2, 0, 1, 2]
 
 
 def test_kalman_runs_ticking_at_every_integrator_step_equal_sequential_runs() -> None:

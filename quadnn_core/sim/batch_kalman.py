@@ -86,6 +86,7 @@ class CommandRows:
 
 
 def _take_state(f: KalmanState, idx: IntArray) -> KalmanState:
+    """``f`` restricted to the runs ``idx``."""
     return KalmanState(f.t[idx], *([c[idx] for c in comps] for comps in f[1:]))
 
 
@@ -115,7 +116,7 @@ class KalmanRows:
         return KalmanRows(k, on, f, CommandRows(nb))
 
     def take(self, idx: IntArray) -> KalmanRows:
-        return KalmanRows(_take_state_k(self.k, idx), self.on[idx], _take_state(self.f, idx),
+        return KalmanRows(_take_constants(self.k, idx), self.on[idx], _take_state(self.f, idx),
                           self.held.take(idx))
 
     def update(self, E0: EstimatorRows, E: EstimatorRows, acc: BoolArray,
@@ -147,6 +148,7 @@ class KalmanRows:
         self.held.observe(t, T, tau, self.on if has is None else self.on & has)
 
 
-def _take_state_k(k: KalmanConstants, idx: IntArray) -> KalmanConstants:
+def _take_constants(k: KalmanConstants, idx: IntArray) -> KalmanConstants:
+    """``k`` restricted to the runs ``idx`` (its 3-vectors component by component)."""
     return KalmanConstants(*(tuple(c[idx] for c in v) if isinstance(v, tuple) else v[idx]
                              for v in k))
