@@ -43,6 +43,7 @@ from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
+from quadnn_core.controllers.base import Controller
 from quadnn_core.estimation import (
     RESET_REASONS,
     EstimateResult,
@@ -70,7 +71,7 @@ class KalmanModel:
     board_damping: Vec3  # D, N m s (zeros: no board damping)
 
     @staticmethod
-    def for_controller(controller: Any) -> KalmanModel:
+    def for_controller(controller: Controller) -> KalmanModel:
         """The model a law believes (its ``model`` and ``board_damping``), as its failsafe's."""
         m = controller.model
         return KalmanModel(m.mass, m.gravity, m.inertia, controller.board_damping)
@@ -214,16 +215,29 @@ def predict_covariance(k: KalmanConstants, P: Comps, Pw: Comps, h: Any, ns: Ops 
     out = [r00 + h * r01 + hh * r02 + (q_a * t3 / 3 + q_d * t3 * t2 / 20),
            r01 + h * r02 + (q_a * t2 / 2 + q_d * t2 * t2 / 8), r02 + q_d * t3 / 6,
            r11 + h * r12 + (q_a * h + q_d * t3 / 3), r12 + q_d * t2 / 2, i + q_d * h]
+    if ns.scalar:
+        out_w: list[Any] = []
+        for ax in range(3):
+            out_w += _rate_covariance(k, Pw[3 * ax], Pw[3 * ax + 1], Pw[3 * ax + 2],
+                                      k.damping[ax], k.inertia[ax], h, ns)
+        return out, out_w
+    # rows: the three axes stacked (3, B), then interleaved back
+    ww, wb, bb = _rate_covariance(k, np.array(Pw[0::3]), np.array(Pw[1::3]),
+                                  np.array(Pw[2::3]), np.array(k.damping),
+                                  np.array(k.inertia), h, ns)
+    return out, [c[ax] for ax in range(3) for c in (ww, wb, bb)]
+
+
+def _rate_covariance(k: KalmanConstants, p: Any, q: Any, s: Any, D: Any, j: Any, h: Any,
+                     ns: Ops) -> list[Any]:
+    """``[ww, wb, bb]`` of one rotation filter after ``h`` s (elementwise: one axis, or the
+    three stacked): ``Omega' = -a Omega + b``, ``F = [[e^{-a h}, (1 - e^{-a h}) / a], [0, 1]]``
+    with the board's ``a = D / j`` (:func:`rate_response`)."""
+    decay, gain = rate_response(D, j, h, ns)
     q_w, q_b = k.q_w, k.q_b
-    out_w = []
-    for ax in range(3):
-        # Omega' = -a Omega + b: F = [[e^{-a h}, (1 - e^{-a h}) / a], [0, 1]]
-        decay, gain = rate_response(k.damping[ax], k.inertia[ax], h, ns)
-        p, q, s = Pw[3 * ax:3 * ax + 3]
-        f0, f1 = decay * p + gain * q, decay * q + gain * s
-        out_w += [f0 * decay + f1 * gain + (q_w * h + q_b * t3 / 3), f1 + q_b * t2 / 2,
-                  s + q_b * h]
-    return out, out_w
+    f0, f1 = decay * p + gain * q, decay * q + gain * s
+    return [f0 * decay + f1 * gain + (q_w * h + q_b * (h * h * h) / 3), f1 + q_b * (h * h) / 2,
+            s + q_b * h]
 
 
 def advance(k: KalmanConstants, f: KalmanState, held: HeldCommands, t1: Any, m: Any,
