@@ -129,7 +129,8 @@ class BatchRun:
         (its children are spawned exactly as ``simulate()`` spawns them).
     kind : the law's registry name (:data:`~quadnn_core.controllers.registry.REGISTRY`), which
         ``controller`` configures; written to ``SimLog.controller``.
-    faults : injected faults (``simulate(faults=...)``); only :func:`simulate_run` flies them.
+    faults : injected faults (``simulate(faults=...)``), flown per run: the mocap's latency
+        and jitter, frame drops, blackouts and outliers, mass and rotor changes.
     """
 
     airframe: AirframeParams
