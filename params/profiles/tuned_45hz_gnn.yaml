@@ -4,17 +4,16 @@
 # An overlay for --controller gnn only (it sets only these keys).
 # From: quadnn tune --scenario clelia_mass_wind --controller gnn --set sim.estimator.kind=kalman
 #   --param gnn.gains.k_x=0.4:3.2 --param gnn.gains.k_v=0.3:2.4
-#   --param gnn.force_network.gamma_W=0.05:10:log --seeds 4 --trials 200 --ask 10 --workers 2,
-#   stopped after 30 trials (the deadline), finished with --trials 30 on the same --out
-#   (best trial 14: gnn.gains.k_x 2.176, gnn.gains.k_v 2.338, gnn.force_network.gamma_W 1.591; 5.12 cm on training seeds
-#   0-3, 4.81 cm on held-out seeds 10-14,
-#   30 trials; not rounded: the held-out number is the tune's own flight)
+#   --param gnn.force_network.gamma_W=0.05:10:log --seeds 4 --trials 200 --ask 10 --workers 2
+#   (200 trials, flown run by run: the law is not batched; best trial 173: 4.48 cm on training
+#   seeds 0-3, 4.26 cm on held-out seeds 10-14; not rounded: the held-out number is the tune's
+#   own flight)
 /**/quadnn_controller:
   ros__parameters:
     estimator: {kind: kalman}
     gnn:
-      gains: {k_x: 2.1755878314957346, k_v: 2.3377636924185285}   # N/m, N s/m (1.48, 0.99)
-      force_network: {gamma_W: 1.5907563061055363}                 # N/m (0.5)
+      gains: {k_x: 3.180464224095444, k_v: 2.3858589340303014}    # N/m, N s/m (1.48, 0.99)
+      force_network: {gamma_W: 1.9087263538187396}                 # N/m (0.5)
 /**/quadnn_sim:
   ros__parameters:
     sim:
