@@ -11,7 +11,7 @@ row, a piece of zero length leaving a row as it is. The gate is the finite diffe
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -100,15 +100,16 @@ class KalmanRows:
     held: CommandRows
 
     @staticmethod
-    def build(estimators: Sequence[EstimatorParams], controllers: Sequence[Controller]
-              ) -> KalmanRows | None:
+    def build(estimators: Sequence[EstimatorParams],
+              controllers: Sequence[Callable[[], Controller]]) -> KalmanRows | None:
         """The rows of a batch (None: no run flies the filter); each run's model is the one
-        its law believes, as ``ControlLoop`` gives it."""
+        its law believes, as ``ControlLoop`` gives it (``controllers``: each run's factory,
+        called only when some run flies the filter)."""
         on = np.array([e.kind == "kalman" for e in estimators])
         if not on.any():
             return None
         nb = on.size
-        k = rows_of([KalmanConstants.of(e, KalmanModel.for_controller(c))
+        k = rows_of([KalmanConstants.of(e, KalmanModel.for_controller(c()))
                      for e, c in zip(estimators, controllers, strict=True)])
         idle = KalmanState.idle()
         f = KalmanState(np.full(nb, idle.t), *([np.full(nb, c) for c in comps]
