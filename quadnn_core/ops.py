@@ -94,12 +94,15 @@ SCALAR = Ops(True, _where, max, min, abs, math.sqrt, math.tanh, math.exp, math.e
              _stack_list, _max_abs, _wrap_pi)
 
 
+_count = np.count_nonzero  # (a C call: several times cheaper than ndarray.any on a row)
+
+
 def _any_rows(c: Any) -> bool:
-    return bool(c.any()) if isinstance(c, np.ndarray) else bool(c)
+    return bool(_count(c))
 
 
 def _all_rows(c: Any) -> bool:
-    return bool(c.all()) if isinstance(c, np.ndarray) else bool(c)
+    return bool(_count(c) == np.size(c))
 
 
 ROWS = Ops(False, np.where, np.maximum, np.minimum, np.abs, np.sqrt, np.tanh, np.exp, np.expm1,

@@ -248,8 +248,9 @@ def make_rhs(c: RhsConstants, f: RhsFlags, ns: Ops = SCALAR) -> _Rhs:
              w1, w2, w3, wx, wy, wz) = y
             T, tau1, tau2, tau3, Sy, qa, qb = u[7], u[8], u[9], u[10], u[11], u[12], u[13]
         # eq. (5a) times m: -T R e3 + m g e3 (+ f_d below)
-        fx = -T * r02
-        fy = -T * r12
+        nT = -T
+        fx = nT * r02
+        fy = nT * r12
         fz = mg - T * r22
         if aero_on:
             # Sec. V-A, summed over rotors in closed form (see aero.py); u3 drops out of D.

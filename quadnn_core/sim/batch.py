@@ -416,7 +416,8 @@ def _worst_terms(kappa: float) -> int:
 def _post(P: _Params, y: FloatArray) -> None:
     """Re-orthonormalise R (Newton step, SVD when far off) and enforce the floor, in place."""
     R, err = newton_orthonormalize(y[6:15], ROWS)
-    far = np.flatnonzero(err > _ORTHO_NEWTON_MAX).tolist()
+    far_m = err > _ORTHO_NEWTON_MAX
+    far = np.flatnonzero(far_m).tolist() if ROWS.any(far_m) else []
     svd = [orthonormalize(y[6:15, b].reshape(3, 3)).ravel() for b in far]
     y[6:15] = R
     for b, Q in zip(far, svd, strict=True):
@@ -564,7 +565,7 @@ class _Batch:
             self.E = EstimatorRows.empty(nb)
             # the model-based filter of the runs that fly it (quadnn_core.kalman)
             self.K = KalmanRows.build([r.sim.estimator for r in runs],
-                                      [r.make_controller() for r in runs])
+                                      [r.make_controller for r in runs])
         # references: one sample per distinct trajectory and tick
         self.trajs: list[Trajectory] = []
         self.traj_of = np.zeros(nb, dtype=np.intp)
@@ -827,7 +828,7 @@ class _Batch:
             pop = mine & ~blocked & ok & arrived
             blocked |= mine & ok & ~arrived  # the deque pops from the front only
             new_head = np.where(mine & ~blocked, f + 1, new_head)
-            if pop.any():
+            if ROWS.any(pop):
                 E0 = E
                 E, acc = estimator_update(self.SP, E, pop, Q.stamp[s], Q.p[s], Q.q[s])
                 if self.K is not None:  # KalmanEstimator.update: the gate, then the filters
@@ -853,9 +854,11 @@ class _Batch:
         if self.F.lag:
             it = rc.inv_tau
             u = [Tc[0] * it, Tc[1] * it, Tc[2] * it, Tc[3] * it]
+            T_sum = (Tc[0] + Tc[1]) + (Tc[2] + Tc[3])
         else:
             u = [None] * 7 + list(rotor_terms(Tc[0], Tc[1], Tc[2], Tc[3], rc))
-        return Tc, sat, (Tc[0] + Tc[1]) + (Tc[2] + Tc[3]), u
+            T_sum = u[7]  # rotor_terms' collective thrust
+        return Tc, sat, T_sum, u
 
     def _inputs(self) -> list[Any]:
         """The step's held inputs of :func:`make_rhs` (motor command over the lag, wind)."""
@@ -903,7 +906,7 @@ class _Batch:
         _post(P, S.y)
         on = P.floor & (S.y[2] > 0.0)
         new = on & ~S.on_floor
-        if new.any():  # VehicleSession.contacts
+        if ROWS.any(new):  # VehicleSession.contacts
             if self.live is not None:
                 new &= self.t < self.live - TIME_TOL
             for j in np.flatnonzero(new).tolist():
@@ -923,7 +926,7 @@ class _Batch:
             # NOMINAL only, a run leaving it is handed to simulate() (see simulate_batch)
             age = t - self.E.stamp
             leave = ~np.isnan(self.E.stamp) & ((age > self.P.fs_disarm) | (age > self.P.fs_stale))
-            if leave.any():
+            if ROWS.any(leave):
                 for j in np.flatnonzero(leave).tolist():
                     o = int(self.S.orig[j])
                     self.rerun[o] = (f"the failsafe leaves NOMINAL at t={t:.3f}s (pose age "
@@ -941,7 +944,7 @@ class _Batch:
             # estimate(t): the differences, or the filters predicted to the tick
             p, v, Rx, Om = (E.p, E.v, E.R, E.Omega) if self.K is None else \
                 self.K.estimate(t, E)
-            if np.isnan(E.stamp).any():  # no accepted pose yet: the stack commands nothing
+            if ROWS.any(np.isnan(E.stamp)):  # no accepted pose yet: the stack commands nothing
                 has = ~np.isnan(E.stamp)
                 p = np.where(has, p, y[0:3])  # (evaluated, then replaced by zero thrust)
                 v = np.where(has, v, y[3:6])
@@ -985,7 +988,7 @@ class _Batch:
         bad = ~np.isfinite(Tcmd + tau[0] + tau[1] + tau[2])
         if has is not None:
             bad &= has
-        if bad.any():  # the guard substitutes the failsafe's command: simulate() flies it
+        if ROWS.any(bad):  # the guard substitutes the failsafe's command: simulate() flies it
             for j in np.flatnonzero(bad).tolist():
                 o = int(self.S.orig[j])
                 self.rerun[o] = (f"the law's command is not finite at t={t:.3f}s (the guard "
@@ -1003,12 +1006,13 @@ class _Batch:
             tau_c = np.where(has, tau_c, 0.0)
         xx_k, psi_k = S.xx, S.psi  # the law's diagnostics describe the state it commanded from
         # ---------------- adaptation (NNAdaptiveController._adapt, the same kernels) --------
-        if not (np.abs(e) < ABSURD).all():
+        if not ROWS.all(np.abs(e) < ABSURD):
             e = saturate(e, ROWS)
         th = np.tanh(e / P.law.eps)
         xx = S.xx
         a_k, b_k, new2, _, _ = theta_update(P.ak, xx, e, dh, ww, P.hK, ROWS)
-        if not keep.all():  # the identity update where the guard clamped (exactly)
+        keep_all = ROWS.all(keep)
+        if not keep_all:  # the identity update where the guard clamped (exactly)
             a_k = np.where(keep, a_k, 1.0)
             b_k = np.where(keep, b_k, 0.0)
             new2 = np.where(keep, new2, xx)
@@ -1018,7 +1022,7 @@ class _Batch:
         psi = S.psi
         n0, n1, n2, _ = psi_update(P.ak, psi, e, th, P.dtKpsi, ROWS)
         npsi = np.array([n0, n1, n2])
-        if not keep.all():
+        if not keep_all:
             npsi = np.where(keep, npsi, psi)
         if self.const_any:
             new2 = np.where(P.const, C[0] * C[0], new2)
@@ -1059,7 +1063,7 @@ class _Batch:
         # ---------------- divergence (simulate() breaks after logging the row) ----------
         # err_n <= div is False for nan too
         ok = err_n <= P.div
-        if not ok.all():
+        if not ROWS.all(ok):
             finite = np.isfinite(err_n)
             diverged = finite & (err_n > P.div)
             nonfinite = np.flatnonzero(~finite)

@@ -32,8 +32,9 @@ def board_torque(D: Comps, limit: Any, Om: Comps, ns: Ops = SCALAR
                  ) -> tuple[Any, Any, Any]:
     """Onboard rate damping ``-D * clip(Omega, -limit, limit)`` (body FRD, N m; floats/rows)."""
     mn, mx = ns.minimum, ns.maximum
-    return (-D[0] * mn(mx(Om[0], -limit), limit), -D[1] * mn(mx(Om[1], -limit), limit),
-            -D[2] * mn(mx(Om[2], -limit), limit))
+    lo = -limit
+    return (-D[0] * mn(mx(Om[0], lo), limit), -D[1] * mn(mx(Om[1], lo), limit),
+            -D[2] * mn(mx(Om[2], lo), limit))
 
 
 class EventClock:
