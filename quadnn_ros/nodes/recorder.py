@@ -48,8 +48,10 @@ them.
 from __future__ import annotations
 
 import json
+import os
 import signal
 import sys
+import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -105,6 +107,8 @@ NODE_NAME = RECORDER_NODE
 DRAIN_BATCH = 500
 #: Wall period of a full executor cycle once recording (the node's own services), s.
 HOUSEKEEPING = 0.1
+#: Wall s the ROS teardown may take once the bag is closed, before the process just exits.
+TEARDOWN_TIMEOUT = 3.0
 #: Once recording, the loop wakes at most this often (wall s) while a wake takes fewer than
 #: BUSY_BATCH messages: ``log_time`` is the receive time to within it.
 RECEIVE_BATCH = 0.005
@@ -526,9 +530,26 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         if rec is not None:
             rec.close()
+        _teardown(executor, node)
+
+
+def _teardown(executor: SingleThreadedExecutor, node: Node) -> None:
+    """Shut the executor, node and context down within ``TEARDOWN_TIMEOUT`` s, else end the
+    process (exit 0): the bag is closed by then, and a DDS participant's teardown once blocked
+    for 13 s in a suite run, until the runner's SIGKILL turned a complete bag into a failure."""
+    def down() -> None:
         executor.shutdown(timeout_sec=0.0)
         node.destroy_node()
         rclpy.try_shutdown()
+
+    worker = threading.Thread(target=down, daemon=True)
+    worker.start()
+    worker.join(TEARDOWN_TIMEOUT)
+    if worker.is_alive():
+        print(f"{NODE_NAME}: the ROS teardown did not finish within {TEARDOWN_TIMEOUT:g} s; "
+              "the bag is closed, exiting", file=sys.stderr, flush=True)
+        sys.stdout.flush()
+        os._exit(0)
 
 
 if __name__ == "__main__":
