@@ -480,16 +480,19 @@ def main(argv: list[str] | None = None) -> int:
     node = rclpy.create_node(NODE_NAME)
     rec: Recorder | None = None
     executor = SingleThreadedExecutor()
+    code = 1  # the exit code if the teardown must cut the process short
     try:
         try:
             check_params_files(args, node.get_fully_qualified_name())
             rec = Recorder(node)
         except ConfigError as exc:  # it names the node (or the params file) already
             print(f"error: {exc}", file=sys.stderr)
-            return 2
+            code = 2
+            return code
         except (ValueError, OSError) as exc:
             print(f"{NODE_NAME}: error: {exc}", file=sys.stderr)
-            return 2
+            code = 2
+            return code
         executor.add_node(node)
         node.get_logger().info(f"recording {len(rec.topics)} topics to {rec.output}")
         # Start-up (the gate, the parameter reads) through the executor; then the loop waits
@@ -526,16 +529,17 @@ def main(argv: list[str] | None = None) -> int:
         total = sum(rec.counts.values())
         rec.close()
         node.get_logger().info(f"wrote {total} messages to {rec.output}")
-        return 0
+        code = 0
+        return code
     finally:
         if rec is not None:
             rec.close()
-        _teardown(executor, node)
+        _teardown(executor, node, code)
 
 
-def _teardown(executor: SingleThreadedExecutor, node: Node) -> None:
+def _teardown(executor: SingleThreadedExecutor, node: Node, code: int) -> None:
     """Shut the executor, node and context down within ``TEARDOWN_TIMEOUT`` s, else end the
-    process (exit 0): the bag is closed by then, and a DDS participant's teardown once blocked
+    process with ``code``: the bag is closed by then, and a DDS participant's teardown once blocked
     for 13 s in a suite run, until the runner's SIGKILL turned a complete bag into a failure."""
     def down() -> None:
         executor.shutdown(timeout_sec=0.0)
@@ -549,7 +553,7 @@ def _teardown(executor: SingleThreadedExecutor, node: Node) -> None:
         print(f"{NODE_NAME}: the ROS teardown did not finish within {TEARDOWN_TIMEOUT:g} s; "
               "the bag is closed, exiting", file=sys.stderr, flush=True)
         sys.stdout.flush()
-        os._exit(0)
+        os._exit(code)
 
 
 if __name__ == "__main__":
